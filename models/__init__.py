@@ -1,0 +1,1 @@
+"""Torch models, their losses and the evaluation math."""

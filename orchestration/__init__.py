@@ -1,0 +1,1 @@
+"""Drivers (`ray job submit` entry points), the `ela` command line, and config presets."""

@@ -1,0 +1,1 @@
+"""The MuJoCo world: the arm, scenes, rendering, tasks, simulated humans and language actions."""

@@ -1,0 +1,1 @@
+"""The roles of the distributed system: each a plain class with a Ray actor wrapper."""
