@@ -1,0 +1,215 @@
+"""VisDial v1.0 JSON: read and write dialogs and dense relevance annotations.
+
+The official layout::
+
+    {"version": "1.0", "split": "val2018",
+     "data": {"questions": [str], "answers": [str],
+              "dialogs": [{"image_id": int, "caption": str,
+                           "dialog": [{"question": qi, "answer": ai,
+                                       "answer_options": [100 answer indices], "gt_index": int}]}]}}
+
+Dense annotations are a list of ``{"image_id", "round_id" (1-based), "gt_relevance" [100]}`` (the
+train sample names the list ``relevance``; both are read). The test split leaves ``answer`` and
+``gt_index`` out of a dialog's last round. A malformed file raises :class:`VisDialFormatError`
+naming the file, the dialog and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+NUM_OPTIONS = 100
+
+
+class VisDialFormatError(ValueError):
+    """A VisDial file that does not follow the v1.0 schema."""
+
+
+@dataclass
+class Round:
+    """One question/answer round; ``answer``/``gt_index`` are None where a test split hides them."""
+
+    question: str
+    answer: str | None = None
+    options: list[str] | None = None  # the 100 candidate answers, or None for generated dialogs
+    gt_index: int | None = None  # index of the true answer within ``options``
+
+
+@dataclass
+class Dialog:
+    image_id: int
+    caption: str
+    rounds: list[Round] = field(default_factory=list)
+
+
+@dataclass
+class DenseAnnotation:
+    image_id: int
+    round_id: int  # 1-based, as in the official files
+    relevance: list[float]  # one value in 0..1 per answer option
+
+
+def _fail(path: Path, where: str, message: str) -> VisDialFormatError:
+    return VisDialFormatError(f"{path}: {where}: {message}")
+
+
+def _index(path: Path, where: str, value: object, table: Sequence[str], name: str) -> str:
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise _fail(path, where, f"{name} must be an integer index, got {value!r}")
+    if not 0 <= value < len(table):
+        raise _fail(path, where, f"{name} index {value} is out of range 0..{len(table) - 1}")
+    return table[value]
+
+
+def _read_round(path: Path, where: str, raw: object, questions: list[str], answers: list[str]) -> Round:
+    if not isinstance(raw, dict):
+        raise _fail(path, where, f"a round must be an object, got {type(raw).__name__}")
+    if "question" not in raw:
+        raise _fail(path, where, "missing key 'question'")
+    question = _index(path, where, raw["question"], questions, "question")
+    answer = None
+    if "answer" in raw:
+        answer = _index(path, where, raw["answer"], answers, "answer")
+    options = None
+    if "answer_options" in raw:
+        raw_options = raw["answer_options"]
+        if not isinstance(raw_options, list) or len(raw_options) != NUM_OPTIONS:
+            count = len(raw_options) if isinstance(raw_options, list) else type(raw_options).__name__
+            raise _fail(path, where, f"answer_options must list {NUM_OPTIONS} answers, got {count}")
+        options = [_index(path, where, o, answers, "answer_options entry") for o in raw_options]
+    gt_index = raw.get("gt_index")
+    if gt_index is not None:
+        if options is None:
+            raise _fail(path, where, "gt_index given without answer_options")
+        if not isinstance(gt_index, int) or not 0 <= gt_index < NUM_OPTIONS:
+            raise _fail(path, where, f"gt_index must be in 0..{NUM_OPTIONS - 1}, got {gt_index!r}")
+    return Round(question=question, answer=answer, options=options, gt_index=gt_index)
+
+
+def read_dialogs(path: str | os.PathLike) -> list[Dialog]:
+    """Read a VisDial v1.0 dialog file (train, val or test) into :class:`Dialog` objects."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise VisDialFormatError(f"{path}: no such file") from None
+    except json.JSONDecodeError as err:
+        raise VisDialFormatError(f"{path}: not valid JSON: {err}") from None
+    data = doc.get("data") if isinstance(doc, dict) else None
+    if not isinstance(data, dict):
+        raise _fail(path, "top level", "missing object 'data'")
+    for key in ("questions", "answers", "dialogs"):
+        if not isinstance(data.get(key), list):
+            raise _fail(path, "data", f"missing list 'data.{key}'")
+    questions, answers = data["questions"], data["answers"]
+    dialogs = []
+    for d, raw in enumerate(data["dialogs"]):
+        if not isinstance(raw, dict):
+            raise _fail(path, f"dialog {d}", "a dialog must be an object")
+        where = f"dialog {d} (image_id {raw['image_id']})" if "image_id" in raw else f"dialog {d}"
+        for key in ("image_id", "caption", "dialog"):
+            if key not in raw:
+                raise _fail(path, where, f"missing key '{key}'")
+        if not isinstance(raw["dialog"], list):
+            raise _fail(path, where, "'dialog' must be a list of rounds")
+        rounds = [
+            _read_round(path, f"{where}, round {r + 1}", rr, questions, answers)
+            for r, rr in enumerate(raw["dialog"])
+        ]
+        dialogs.append(Dialog(image_id=int(raw["image_id"]), caption=str(raw["caption"]), rounds=rounds))
+    return dialogs
+
+
+def write_dialogs(path: str | os.PathLike, dialogs: Iterable[Dialog], split: str = "train") -> Path:
+    """Write dialogs in the v1.0 layout (questions and answers deduplicated into the index lists).
+
+    The file is written to a temporary name and renamed, so a crash never leaves half a file.
+    """
+    path = Path(path)
+    questions: dict[str, int] = {}
+    answers: dict[str, int] = {}
+
+    def qi(text: str) -> int:
+        return questions.setdefault(text, len(questions))
+
+    def ai(text: str) -> int:
+        return answers.setdefault(text, len(answers))
+
+    out = []
+    for dialog in dialogs:
+        rounds = []
+        for rnd in dialog.rounds:
+            entry: dict = {"question": qi(rnd.question)}
+            if rnd.answer is not None:
+                entry["answer"] = ai(rnd.answer)
+            if rnd.options is not None:
+                if len(rnd.options) != NUM_OPTIONS:
+                    raise ValueError(
+                        f"image_id {dialog.image_id}: a round needs {NUM_OPTIONS} options, "
+                        f"got {len(rnd.options)}"
+                    )
+                entry["answer_options"] = [ai(o) for o in rnd.options]
+            if rnd.gt_index is not None:
+                entry["gt_index"] = rnd.gt_index
+            rounds.append(entry)
+        out.append({"image_id": dialog.image_id, "caption": dialog.caption, "dialog": rounds})
+    doc = {
+        "version": "1.0",
+        "split": split,
+        "data": {"questions": list(questions), "answers": list(answers), "dialogs": out},
+    }
+    return _atomic_write_json(path, doc)
+
+
+def read_dense(path: str | os.PathLike) -> dict[int, DenseAnnotation]:
+    """Read dense relevance annotations keyed by image id."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise VisDialFormatError(f"{path}: no such file") from None
+    except json.JSONDecodeError as err:
+        raise VisDialFormatError(f"{path}: not valid JSON: {err}") from None
+    if not isinstance(doc, list):
+        raise _fail(path, "top level", "dense annotations must be a list of objects")
+    dense = {}
+    for i, raw in enumerate(doc):
+        where = f"annotation {i}"
+        if not isinstance(raw, dict):
+            raise _fail(path, where, "an annotation must be an object")
+        for key in ("image_id", "round_id"):
+            if key not in raw:
+                raise _fail(path, where, f"missing key '{key}'")
+        relevance = raw.get("gt_relevance", raw.get("relevance"))
+        where = f"annotation {i} (image_id {raw['image_id']})"
+        if not isinstance(relevance, list) or len(relevance) != NUM_OPTIONS:
+            raise _fail(path, where, f"gt_relevance must list {NUM_OPTIONS} values")
+        if not all(isinstance(v, int | float) and 0 <= v <= 1 for v in relevance):
+            raise _fail(path, where, "gt_relevance values must be numbers in 0..1")
+        round_id = raw["round_id"]
+        if not isinstance(round_id, int) or round_id < 1:
+            raise _fail(path, where, f"round_id must be a 1-based integer, got {round_id!r}")
+        dense[int(raw["image_id"])] = DenseAnnotation(
+            int(raw["image_id"]), round_id, [float(v) for v in relevance]
+        )
+    return dense
+
+
+def write_dense(path: str | os.PathLike, annotations: Iterable[DenseAnnotation]) -> Path:
+    doc = [{"image_id": a.image_id, "round_id": a.round_id, "gt_relevance": a.relevance} for a in annotations]
+    return _atomic_write_json(Path(path), doc)
+
+
+def _atomic_write_json(path: Path, doc: object) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "w") as f:
+        json.dump(doc, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
