@@ -1,0 +1,78 @@
+"""Batched sampling from a :class:`DialogModel`: top-k (k = 7) with temperature (0.7) and n-gram
+blocking (no 4-gram twice among a dialog's questions), with or without the key-value cache (§3.4.4)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from ela.models.dialog import DialogModel, Memory
+
+
+@dataclass
+class SamplingConfig:
+    top_k: int = 7  # sample among the k most likely tokens (§3.4.4)
+    temperature: float = 0.7  # softmax temperature (§3.4.4)
+    max_len: int = 25  # tokens per sequence, EOS included
+    block_ngram: int = 4  # no n-gram twice; 0 turns blocking off
+    use_cache: bool = True  # incremental decoding with the key-value cache
+
+
+def ngrams(ids: Sequence[int], n: int) -> set[tuple[int, ...]]:
+    return {tuple(ids[i : i + n]) for i in range(len(ids) - n + 1)}
+
+
+@torch.no_grad()
+def sample(
+    model: DialogModel,
+    memory: Memory,
+    bos: int,
+    eos: int,
+    cfg: SamplingConfig,
+    banned: Sequence[set[tuple[int, ...]]] | None = None,
+    generator: torch.Generator | None = None,
+) -> list[list[int]]:
+    """One sequence per row of ``memory`` → token ids without BOS/EOS.
+
+    ``banned[b]`` holds the n-grams that row b may not produce (e.g. those of the dialog's earlier
+    questions); n-grams the row itself produced are blocked too. With ``cfg.use_cache`` each step feeds
+    only the newest token; without it the whole prefix is recomputed (same outputs, slower).
+    """
+    b = memory.mask.shape[0]
+    device = memory.mask.device
+    tokens = torch.full((b, 1), bos, dtype=torch.long, device=device)
+    caches = [{} for _ in model.blocks] if cfg.use_cache else None
+    done = torch.zeros(b, dtype=torch.bool, device=device)
+    out: list[list[int]] = [[] for _ in range(b)]
+    n = cfg.block_ngram
+    for step in range(cfg.max_len):
+        if caches is not None:
+            logits = model.decode(memory, tokens[:, -1:], caches, start=step)[:, -1]
+        else:
+            logits = model.decode(memory, tokens)[:, -1]
+        logits = logits / cfg.temperature
+        logits[:, 0] = float("-inf")  # never PAD
+        logits[:, bos] = float("-inf")
+        if n > 0:
+            for row in range(b):
+                prefix = tuple(out[row][-(n - 1) :]) if n > 1 else ()
+                if done[row] or len(prefix) < n - 1:
+                    continue
+                seen = ngrams(out[row], n) | (banned[row] if banned is not None else set())
+                for gram in seen:
+                    if gram[:-1] == prefix:
+                        logits[row, gram[-1]] = float("-inf")
+        top, idx = logits.topk(min(cfg.top_k, logits.shape[-1]), dim=-1)
+        choice = torch.multinomial(top.softmax(-1), 1, generator=generator)
+        nxt = idx.gather(-1, choice).squeeze(-1)
+        nxt = torch.where(done, torch.full_like(nxt, eos), nxt)
+        for row in range(b):
+            if not done[row] and nxt[row].item() != eos:
+                out[row].append(int(nxt[row]))
+        done |= nxt == eos
+        tokens = torch.cat([tokens, nxt[:, None]], dim=1)
+        if bool(done.all()):
+            break
+    return out

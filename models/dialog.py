@@ -1,0 +1,185 @@
+"""The GST dialog model (§3.4.4 in miniature): an encoder over image regions and the dialog text, and
+a transformer decoder that generates the answer (teacher, student) or the question (questioner).
+
+Teacher ``P_T(a | v, d<t, q_t)``, questioner ``P_Q(q_t | v, d<t)`` and student share this
+architecture and are trained separately. Regions are CLIP image tokens (patch tokens plus the global
+token) from the backbone; text is word ids from :class:`ela.models.text.WordTokenizer`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ela.models.text import WordTokenizer
+
+
+@dataclass
+class DialogModelConfig:
+    vocab_size: int  # words in the tokenizer, specials included
+    region_dim: int  # width of one image region feature (the CLIP token width)
+    d_model: int = 128  # hidden size of encoder and decoder
+    n_heads: int = 4  # attention heads per block
+    enc_layers: int = 2  # encoder blocks over regions + text
+    dec_layers: int = 2  # decoder blocks
+    max_context: int = 256  # longest encoder text (caption + history + question), as in §3.4.4
+    max_target: int = 25  # longest generated sequence, as in §3.4.4
+    dropout: float = 0.1
+
+
+class DecoderBlock(nn.Module):
+    """Causal self-attention with a key-value cache, cross-attention to the encoder, MLP."""
+
+    def __init__(self, cfg: DialogModelConfig):
+        super().__init__()
+        d, self.h = cfg.d_model, cfg.n_heads
+        self.ln1, self.ln2, self.ln3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
+        self.qkv, self.self_out = nn.Linear(d, 3 * d), nn.Linear(d, d)
+        self.q, self.kv, self.cross_out = nn.Linear(d, d), nn.Linear(d, 2 * d), nn.Linear(d, d)
+        self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Linear(4 * d, d))
+        self.drop = nn.Dropout(cfg.dropout)
+
+    def heads(self, x: torch.Tensor) -> torch.Tensor:
+        b, t, d = x.shape
+        return x.view(b, t, self.h, d // self.h).transpose(1, 2)
+
+    def merge(self, x: torch.Tensor) -> torch.Tensor:
+        b, h, t, dh = x.shape
+        return x.transpose(1, 2).reshape(b, t, h * dh)
+
+    def memory_kv(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        k, v = self.kv(memory).chunk(2, dim=-1)
+        return self.heads(k), self.heads(v)
+
+    def forward(self, x, memory_kv, memory_mask, cache: dict | None = None):
+        q, k, v = (self.heads(t) for t in self.qkv(self.ln1(x)).chunk(3, dim=-1))
+        if cache is not None and "k" in cache:
+            k, v = torch.cat([cache["k"], k], dim=2), torch.cat([cache["v"], v], dim=2)
+        if cache is not None:
+            cache["k"], cache["v"] = k, v
+        # new queries attend to every cached position and causally among themselves
+        t_new, t_all = q.shape[2], k.shape[2]
+        causal = torch.ones(t_new, t_all, dtype=torch.bool, device=x.device).tril(t_all - t_new)
+        p = self.drop.p if self.training else 0.0
+        x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal, p))))
+        mk, mv = memory_kv
+        cq = self.heads(self.q(self.ln2(x)))
+        x = x + self.drop(
+            self.cross_out(self.merge(F.scaled_dot_product_attention(cq, mk, mv, memory_mask, p)))
+        )
+        return x + self.drop(self.mlp(self.ln3(x)))
+
+
+@dataclass
+class Memory:
+    """The encoder's output for a batch of contexts, with each decoder block's keys and values."""
+
+    kv: list[tuple[torch.Tensor, torch.Tensor]]
+    mask: torch.Tensor  # [B, 1, 1, M] True where the decoder may attend
+
+    def repeat(self, n: int) -> Memory:
+        """Each context ``n`` times in a row (to score or sample ``n`` sequences per context)."""
+        return Memory([(k.repeat_interleave(n, 0), v.repeat_interleave(n, 0)) for k, v in self.kv],
+                      self.mask.repeat_interleave(n, 0))  # fmt: skip
+
+
+class DialogModel(nn.Module):
+    def __init__(self, cfg: DialogModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.region_proj = nn.Linear(cfg.region_dim, d)
+        self.tok = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
+        self.enc_pos = nn.Embedding(cfg.max_context, d)
+        self.dec_pos = nn.Embedding(cfg.max_target + 1, d)
+        self.segment = nn.Embedding(2, d)  # 0 image region, 1 text
+        layer = nn.TransformerEncoderLayer(
+            d, cfg.n_heads, 4 * d, cfg.dropout, batch_first=True, norm_first=True
+        )
+        self.encoder = nn.TransformerEncoder(layer, cfg.enc_layers, enable_nested_tensor=False)
+        self.blocks = nn.ModuleList(DecoderBlock(cfg) for _ in range(cfg.dec_layers))
+        self.ln_f = nn.LayerNorm(d)
+        self.head = nn.Linear(d, cfg.vocab_size, bias=False)
+        self.head.weight = self.tok.weight  # tied input and output embeddings
+        self.apply(_init)
+
+    def encode(self, regions: torch.Tensor, context: torch.Tensor) -> Memory:
+        """``regions`` [B, R, region_dim] float, ``context`` [B, L] word ids (0 = pad) → :class:`Memory`."""
+        context = context[:, -self.cfg.max_context :]  # keep the most recent history
+        b, r = regions.shape[:2]
+        pos = torch.arange(context.shape[1], device=context.device)
+        text = self.tok(context) + self.enc_pos(pos) + self.segment.weight[1]
+        image = self.region_proj(regions) + self.segment.weight[0]
+        pad = torch.cat([torch.zeros(b, r, dtype=torch.bool, device=context.device), context == 0], dim=1)
+        hidden = self.encoder(torch.cat([image, text], dim=1), src_key_padding_mask=pad)
+        return Memory([blk.memory_kv(hidden) for blk in self.blocks], (~pad)[:, None, None, :])
+
+    def decode(self, memory: Memory, tokens: torch.Tensor, caches: list[dict] | None = None, start: int = 0):
+        """Logits [B, T, V] for decoder inputs ``tokens`` [B, T] at positions ``start``…; with ``caches``
+        (one dict per block) only the new tokens are computed and the caches grow."""
+        pos = torch.arange(start, start + tokens.shape[1], device=tokens.device).clamp(
+            max=self.cfg.max_target
+        )
+        x = self.tok(tokens) + self.dec_pos(pos)
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, memory.kv[i], memory.mask, None if caches is None else caches[i])
+        return self.head(self.ln_f(x))
+
+    def token_logprobs(self, memory: Memory, target: torch.Tensor) -> torch.Tensor:
+        """``target`` [B, S] = BOS w_1 … w_S EOS (0-padded) → log P(w_s | c, w_<s) [B, S-1], 0 at pads."""
+        logits = self.decode(memory, target[:, :-1])
+        logp = logits.log_softmax(-1).gather(-1, target[:, 1:, None]).squeeze(-1)
+        return logp * (target[:, 1:] != 0)
+
+    def loss(self, regions, context, target) -> torch.Tensor:
+        """Mean token negative log-likelihood of the target (eq. 3.1)."""
+        logp = self.token_logprobs(self.encode(regions, context), target)
+        return -logp.sum() / (target[:, 1:] != 0).sum().clamp(min=1)
+
+    @torch.no_grad()
+    def score_options(self, regions, context, options: torch.Tensor) -> torch.Tensor:
+        """``options`` [B, K, S] candidate answers → summed token log-likelihood [B, K] (higher = better)."""
+        b, k, s = options.shape
+        memory = self.encode(regions, context).repeat(k)
+        return self.token_logprobs(memory, options.reshape(b * k, s)).sum(-1).view(b, k)
+
+    @torch.no_grad()
+    def perplexity(self, regions, context, target) -> torch.Tensor:
+        """PPL(a) = exp(-1/S Σ log P(w_s | c, w_<s)) per row [B] (the filter of eq. 3.2)."""
+        logp = self.token_logprobs(self.encode(regions, context), target)
+        n = (target[:, 1:] != 0).sum(-1).clamp(min=1)
+        return torch.exp(-logp.sum(-1) / n)
+
+    def checkpoint(self, tokenizer: WordTokenizer, **extra) -> dict:
+        """A self-describing checkpoint: weights, the config that built them and the vocabulary."""
+        return {
+            "config": asdict(self.cfg),
+            "vocab": tokenizer.vocab,
+            "state_dict": self.state_dict(),
+            **extra,
+        }
+
+    @classmethod
+    def from_checkpoint(cls, path) -> tuple[DialogModel, WordTokenizer, dict]:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        for key in ("config", "vocab", "state_dict"):
+            if key not in ckpt:
+                raise ValueError(f"{path}: not a dialog model checkpoint (missing {key!r})")
+        model = cls(DialogModelConfig(**ckpt["config"]))
+        model.load_state_dict(ckpt["state_dict"])
+        return model.eval(), WordTokenizer(ckpt["vocab"]), ckpt
+
+
+def n_params(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def _init(m: nn.Module) -> None:
+    # small normal weights, as in GPT-2: keeps the tied output logits near uniform at the start
+    if isinstance(m, nn.Linear | nn.Embedding):
+        nn.init.normal_(m.weight, std=0.02)
+    if isinstance(m, nn.Linear) and m.bias is not None:
+        nn.init.zeros_(m.bias)

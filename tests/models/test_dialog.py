@@ -1,0 +1,113 @@
+import torch
+
+from ela.models.decoding import SamplingConfig, ngrams, sample
+from ela.models.dialog import DialogModel, DialogModelConfig
+from ela.models.text import WordTokenizer
+
+COLORS = ["red", "green", "blue", "yellow"]
+
+
+def _tokenizer() -> WordTokenizer:
+    return WordTokenizer.build(["what color is the cup ?", "it is", *COLORS, "a b c d e f g h"])
+
+
+def _model(tok: WordTokenizer, **kw) -> DialogModel:
+    torch.manual_seed(0)
+    return DialogModel(DialogModelConfig(vocab_size=len(tok), region_dim=8, d_model=32, n_heads=2, **kw))
+
+
+def _batch(tok: WordTokenizer, colors: list[int]):
+    """The image region carries the colour as a one-hot; the answer names it."""
+    regions = torch.zeros(len(colors), 3, 8)
+    for i, c in enumerate(colors):
+        regions[i, 0, c] = 1.0
+    context = torch.tensor([tok.encode("what color is the cup ?")] * len(colors))
+    target = torch.tensor([[tok.bos_id, *tok.encode(f"it is {COLORS[c]}"), tok.eos_id] for c in colors])
+    return regions, context, target
+
+
+def test_tokenizer_round_trip_and_specials():
+    tok = _tokenizer()
+    assert tok.vocab[:6] == ["[PAD]", "[BOS]", "[EOS]", "[SEP]", "[MASK]", "[UNK]"]
+    assert tok.decode(tok.encode("What color is the cup?")) == "what color is the cup?"
+    assert tok.encode("zebra") == [tok.unk_id]
+
+
+def test_learns_to_answer_from_the_image_and_scores_the_true_option_highest():
+    tok = _tokenizer()
+    model = _model(tok)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    first = None
+    for step in range(150):
+        regions, context, target = _batch(tok, [step % 4, (step + 1) % 4, (step + 2) % 4, (step + 3) % 4])
+        loss = model.loss(regions, context, target)
+        first = first if first is not None else loss.item()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    assert loss.item() < 0.2 * first
+    regions, context, _ = _batch(tok, [0, 1, 2, 3])
+    options = torch.tensor([[[tok.bos_id, *tok.encode(f"it is {c}"), tok.eos_id] for c in COLORS]] * 4)
+    scores = model.score_options(regions, context, options)
+    assert scores.argmax(-1).tolist() == [0, 1, 2, 3]
+    # perplexity of the right answer is low, of a wrong one high
+    right = _batch(tok, [2])[2]
+    wrong = torch.tensor([[tok.bos_id, *tok.encode("it is red"), tok.eos_id]])
+    assert (
+        model.perplexity(regions[2:3], context[2:3], right)
+        < 2.0
+        < model.perplexity(regions[2:3], context[2:3], wrong)
+    )
+    memory = model.encode(regions, context)
+    out = sample(
+        model,
+        memory,
+        tok.bos_id,
+        tok.eos_id,
+        SamplingConfig(top_k=1),
+        generator=torch.Generator().manual_seed(0),
+    )
+    assert [tok.decode(o) for o in out] == [f"it is {c}" for c in COLORS]
+
+
+def test_cache_gives_the_same_logits_and_samples_as_recomputing():
+    tok = _tokenizer()
+    model = _model(tok).eval()
+    regions, context, target = _batch(tok, [0, 3])
+    memory = model.encode(regions, context)
+    full = model.decode(memory, target)
+    caches = [{} for _ in model.blocks]
+    steps = [model.decode(memory, target[:, t : t + 1], caches, start=t) for t in range(target.shape[1])]
+    torch.testing.assert_close(torch.cat(steps, dim=1), full, atol=1e-5, rtol=1e-5)
+    kw = dict(top_k=7, temperature=0.7, max_len=12, block_ngram=0)
+    a = sample(model, memory, tok.bos_id, tok.eos_id, SamplingConfig(use_cache=True, **kw),
+               generator=torch.Generator().manual_seed(5))  # fmt: skip
+    b = sample(model, memory, tok.bos_id, tok.eos_id, SamplingConfig(use_cache=False, **kw),
+               generator=torch.Generator().manual_seed(5))  # fmt: skip
+    assert a == b
+
+
+def test_ngram_blocking_never_repeats_a_banned_4gram():
+    tok = _tokenizer()
+    model = _model(tok).eval()
+    regions, context, _ = _batch(tok, [0] * 16)
+    memory = model.encode(regions, context)
+    banned_seq = tok.encode("a b c d e f g h")
+    banned = [ngrams(banned_seq, 4)] * 16
+    out = sample(model, memory, tok.bos_id, tok.eos_id, SamplingConfig(top_k=3, temperature=2.0, max_len=25),
+                 banned=banned, generator=torch.Generator().manual_seed(1))  # fmt: skip
+    for seq in out:
+        grams = [tuple(seq[i : i + 4]) for i in range(len(seq) - 3)]
+        assert not set(grams) & banned[0]
+        assert len(grams) == len(set(grams))  # no 4-gram twice within a sequence either
+
+
+def test_checkpoint_round_trip(tmp_path):
+    tok = _tokenizer()
+    model = _model(tok).eval()
+    torch.save(model.checkpoint(tok, role="teacher"), tmp_path / "m.pt")
+    back, tok2, ckpt = DialogModel.from_checkpoint(tmp_path / "m.pt")
+    assert tok2.vocab == tok.vocab and ckpt["role"] == "teacher"
+    regions, context, target = _batch(tok, [1])
+    torch.testing.assert_close(back.loss(regions, context, target), model.loss(regions, context, target))
