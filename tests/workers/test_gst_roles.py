@@ -1,0 +1,110 @@
+"""GST's plain roles on a toy visual dialog whose answers are written in the image regions."""
+
+import random
+
+import pytest
+import torch
+
+from ela.models.text import WordTokenizer
+from ela.workers.gst import (
+    DialogLearner,
+    DialogTrainConfig,
+    PerplexityFilter,
+    Questioner,
+    Teacher,
+    VisDialEvaluator,
+    generate_dialogs,
+)
+
+COLORS = ["red", "green", "blue", "yellow", "white", "black"]
+THINGS = ["mug", "bowl", "apple"]
+
+
+def _world(n_images: int, seed: int):
+    """Image i shows one coloured thing per region; the dialog asks for each thing's colour."""
+    rng = random.Random(seed)
+    regions, dialogs = {}, []
+    for image_id in range(n_images):
+        colors = [rng.randrange(len(COLORS)) for _ in THINGS]
+        feats = torch.zeros(len(THINGS), len(COLORS) + len(THINGS))
+        for k, c in enumerate(colors):
+            feats[k, c] = 1.0
+            feats[k, len(COLORS) + k] = 1.0
+        regions[image_id] = feats
+        rounds = []
+        for k, c in enumerate(colors):
+            truth = f"it is {COLORS[c]}"
+            options = [f"it is {col}" for col in COLORS] + [f"option {j}" for j in range(94)]
+            rng.shuffle(options)
+            rounds.append({"question": f"what color is the {THINGS[k]} ?", "answer": truth,
+                           "options": options, "gt_index": options.index(truth)})  # fmt: skip
+        dialogs.append({"image_id": image_id, "caption": "a table with things", "rounds": rounds})
+    return regions, dialogs
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gst")
+    regions, dialogs = _world(48, seed=0)
+    texts = [d["caption"] for d in dialogs] + [t for d in dialogs for r in d["rounds"] for t in r["options"]]
+    texts += [r["question"] for d in dialogs for r in d["rounds"]]
+    tok = WordTokenizer.build(texts)
+    cfg = DialogTrainConfig(
+        d_model=48, n_heads=2, enc_layers=1, dec_layers=1, epochs=40, batch_size=32, lr=3e-3
+    )
+    learner = DialogLearner(cfg, tok)
+    teacher = learner.train("teacher", dialogs, regions, str(out / "teacher.pt"))
+    questioner = learner.train("questioner", dialogs, regions, str(out / "questioner.pt"))
+    return out, tok, regions, dialogs, teacher, questioner
+
+
+def test_learner_lowers_the_loss_and_writes_a_checkpoint(trained):
+    out, _, _, _, teacher, questioner = trained
+    assert teacher["loss"] < 0.3 * teacher["first_loss"]
+    assert questioner["loss"] < 0.3 * questioner["first_loss"]
+    assert (out / "teacher.pt").exists() and (out / "questioner.pt").exists()
+
+
+def test_evaluator_ranks_the_true_option_first_on_held_out_images(trained):
+    out, _, _, _, _, _ = trained
+    regions, dialogs = _world(6, seed=99)
+    relevance = {d["image_id"]: {"round_id": 1, "relevance": [float(o == d["rounds"][0]["answer"])
+                                                              for o in d["rounds"][0]["options"]]}
+                 for d in dialogs}  # fmt: skip
+    metrics = VisDialEvaluator(str(out / "teacher.pt")).evaluate(dialogs, regions, relevance)
+    assert metrics["r@1"] > 0.8 and metrics["mean"] < 2.0
+    assert metrics["ndcg"] > 0.8
+
+
+def test_generated_dialogs_carry_perplexity_and_the_filter_keeps_confident_answers(trained):
+    out, _, regions, _, _, _ = trained
+    images = [{"image_id": i, "caption": "a table with things"} for i in range(4)]
+    q, t = Questioner(str(out / "questioner.pt")), Teacher(str(out / "teacher.pt"))
+    silver = generate_dialogs(q, t, images, regions, rounds=3, seed=1)
+    assert [len(d["rounds"]) for d in silver] == [3] * 4
+    again = generate_dialogs(q, t, images, regions, rounds=3, seed=1)
+    assert silver == again  # the same seed gives the same silver data
+    for d in silver:
+        for r in d["rounds"]:
+            assert r["ppl"] >= 1.0
+    correct = sum(r["answer"].startswith("it is") for d in silver for r in d["rounds"])
+    assert correct >= 6  # the teacher answers in the gold style
+    flt = PerplexityFilter(tau=3.0)
+    kept = flt.apply(silver)
+    assert flt.stats["total"] == 12
+    assert all(r["kept"] == (r["ppl"] < 3.0) for d in kept for r in d["rounds"])
+    off = PerplexityFilter(enabled=False)
+    off.apply(silver)
+    assert off.stats["kept_fraction"] == 1.0
+
+
+def test_student_trains_on_gold_plus_filtered_silver_with_mcr(trained, tmp_path):
+    _, tok, regions, dialogs, _, _ = trained
+    silver = [{**d, "silver": True, "rounds": [{**r, "kept": i % 2 == 0} for i, r in enumerate(d["rounds"])]}
+              for d in dialogs[:8]]  # fmt: skip
+    cfg = DialogTrainConfig(d_model=32, n_heads=2, enc_layers=1, dec_layers=1, epochs=1, batch_size=32)
+    metrics = DialogLearner(cfg, tok).train(
+        "student", dialogs[:8], regions, str(tmp_path / "s.pt"), silver=silver
+    )
+    # 8 gold dialogs x 3 rounds, plus the kept silver rounds (2 of 3 per dialog)
+    assert metrics["examples"] == 24 + 16
