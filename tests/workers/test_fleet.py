@@ -1,0 +1,53 @@
+"""The supervised fleet on a real local Ray: exactly-once shards, also when an actor is killed."""
+
+import os
+
+import ray
+
+from ela.platform.store import RunStore
+from ela.workers.fleet import run_fleet
+
+
+@ray.remote(num_cpus=0.5, max_restarts=0)
+class SquareWorker:
+    """Writes shard i = the squares of 10i..10i+9; dies once on ``die_on`` (marker file)."""
+
+    def __init__(self, store: RunStore, die_on: int | None = None, marker: str | None = None):
+        self.store, self.die_on, self.marker = store, die_on, marker
+
+    def process(self, index: int) -> int:
+        if self.store.is_done("squares", index):
+            return 0
+        if index == self.die_on and not os.path.exists(self.marker):
+            open(self.marker, "w").close()
+            os._exit(1)  # a crash mid-shard: nothing written
+        self.store.write_jsonl(
+            "squares", index, [{"x": x, "y": x * x} for x in range(10 * index, 10 * index + 10)]
+        )
+        return 10
+
+
+def _run(store: RunStore, shards, **kw):
+    return run_fleet(lambda slot: SquareWorker.remote(store, **kw), "process", shards, n_actors=2,
+                     is_done=lambda i: store.is_done("squares", i))  # fmt: skip
+
+
+def test_every_shard_once_and_a_rerun_skips_them(ray_local, tmp_path):
+    store = RunStore("fleet-a", home=str(tmp_path))
+    report = _run(store, range(8))
+    assert sorted(report.results) == list(range(8)) and report.restarts == 0
+    assert [m["index"] for m in store.manifest("squares")] == list(range(8))
+    again = _run(store, range(8))
+    assert again.skipped == list(range(8)) and not again.results
+
+
+def test_a_killed_actor_is_replaced_and_the_result_is_the_same(ray_local, tmp_path):
+    clean = RunStore("fleet-clean", home=str(tmp_path))
+    _run(clean, range(6))
+    faulty = RunStore("fleet-faulty", home=str(tmp_path))
+    report = _run(faulty, range(6), die_on=3, marker=str(tmp_path / "died"))
+    assert report.restarts == 1 and (tmp_path / "died").exists()
+    assert faulty.done_indices("squares") == clean.done_indices("squares") == list(range(6))
+    assert list(faulty.iter_jsonl("squares")) == list(clean.iter_jsonl("squares"))
+    # no duplicates: 60 records, each x once
+    assert sorted(r["x"] for r in faulty.iter_jsonl("squares")) == list(range(60))
