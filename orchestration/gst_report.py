@@ -1,0 +1,90 @@
+"""What the GST job shows: the teacher-vs-students table, metrics over iterations, and Fig. 3.5-style
+samples (a scene beside its gold and its silver dialog)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+COLUMNS = [
+    ("ndcg", "NDCG↑"),
+    ("mrr", "MRR↑"),
+    ("r@1", "R@1↑"),
+    ("r@5", "R@5↑"),
+    ("r@10", "R@10↑"),
+    ("mean", "Mean↓"),
+]
+
+
+def format_table(rows: dict[str, dict]) -> Table:
+    table = Table(title="GST on the validation split (percent; Mean is a rank)")
+    table.add_column("model")
+    for _, title in COLUMNS:
+        table.add_column(title, justify="right")
+    for name, m in rows.items():
+        cells = [f"{m[k]:.2f}" if k == "mean" else f"{100 * m[k]:.2f}" if k in m else "-" for k, _ in COLUMNS]
+        table.add_row(name, *cells)
+    return table
+
+
+def metrics_figure(rows: dict[str, dict]):
+    names = list(rows)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for key, title in COLUMNS[:5]:
+        axes[0].plot(names, [100 * rows[n].get(key, np.nan) for n in names], marker="o", label=title)
+    axes[0].set_ylabel("percent")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(names, [rows[n].get("mean", np.nan) for n in names], marker="o", color="tab:red")
+    axes[1].set_ylabel("mean rank (lower is better)")
+    for ax in axes:
+        ax.tick_params(axis="x", rotation=20)
+        ax.grid(alpha=0.3)
+    fig.suptitle("teacher and students over GST iterations")
+    fig.tight_layout()
+    return fig
+
+
+def log_report(tracker, rows: dict[str, dict], say: Callable[[str], None]) -> None:
+    """Print and log the table, and log the plot; say whether the last student beat the teacher."""
+    console = Console(record=True, width=110)
+    console.print(format_table(rows))
+    tracker.log_text(console.export_text(), "report/table.txt")
+    fig = metrics_figure(rows)
+    tracker.log_figure(fig, "report/metrics.png")
+    plt.close(fig)
+    last = list(rows)[-1]
+    for key, _ in COLUMNS:
+        if key in rows[last]:
+            tracker.log_metrics({f"final_{key.replace('@', '_at_')}": rows[last][key]})  # MLflow-legal name
+    if "ndcg" in rows["teacher"] and "ndcg" in rows[last]:
+        delta = 100 * (rows[last]["ndcg"] - rows["teacher"]["ndcg"])
+        say(f"{last} vs teacher: NDCG {delta:+.2f} points")
+
+
+def sample_figure(samples: Sequence[tuple]):
+    """``samples``: (image [H, W, 3] or None, gold dialog, silver dialog) → one row per scene."""
+    fig, axes = plt.subplots(len(samples), 3, figsize=(14, 3.6 * len(samples)), squeeze=False,
+                             gridspec_kw={"width_ratios": [1, 1.6, 1.6]})  # fmt: skip
+    for row, (image, gold, silver) in zip(axes, samples, strict=True):
+        if image is not None:
+            row[0].imshow(image)
+        row[0].set_title(f"image {gold['image_id']}", fontsize=9)
+        for ax, dialog, title in (
+            (row[1], gold, "gold (SimDial)"),
+            (row[2], silver, "silver (questioner + teacher)"),
+        ):
+            lines = [dialog["caption"]] + [f"Q: {r['question']}\nA: {r['answer']}" + (
+                f"  (ppl {r['ppl']:.1f})" if "ppl" in r else "") for r in dialog["rounds"][:6]]  # fmt: skip
+            ax.text(0, 1, "\n".join(lines), va="top", fontsize=7.5, family="monospace", wrap=True)
+            ax.set_title(title, fontsize=9)
+        for ax in row:
+            ax.axis("off")
+    fig.tight_layout()
+    return fig
