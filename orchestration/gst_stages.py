@@ -64,7 +64,9 @@ class GSTJob:
             return self.state[name]
         self.say(f"{name}: started")
         start = time.perf_counter()
-        with self.tracker.stage(name.split("/")[-1], params):
+        # an iteration's steps nest under the iteration's run; other names keep their words
+        run_name = name.split("/", 1)[1] if name.startswith("iter") else name.replace("/", "-")
+        with self.tracker.stage(run_name, params):
             result = fn()
             result["seconds"] = round(time.perf_counter() - start, 2)
             self.tracker.log_metrics(_numeric(result))

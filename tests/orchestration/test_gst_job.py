@@ -1,0 +1,123 @@
+"""The GST job end to end on the smoke preset: through `ray job submit` on the cluster that
+`ela cluster up` started, and an interrupted job resumed in the same MLflow run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from ela.platform.store import RunStore
+
+BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[2]
+ELA = str(BIN / "ela")
+
+
+def _env(home: Path, tmp_path: Path) -> dict[str, str]:
+    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    env["MUJOCO_GL"] = "egl"
+    for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
+        env.pop(key, None)
+    return env
+
+
+def _run(cmd: list[str], env: dict, timeout: float = 600) -> str:
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, f"{cmd} exited {proc.returncode}:\n{out[-5000:]}"
+    return out
+
+
+def _runs(home: Path) -> dict:
+    client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
+    runs = client.search_runs([client.get_experiment_by_name("gst").experiment_id], max_results=500)
+    return client, runs
+
+
+@pytest.mark.slow
+def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
+    home = tmp_path / "home"
+    env = _env(home, tmp_path)
+    _run([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env)
+    try:
+        address = _run([ELA, "cluster", "address"], env).strip()
+        runtime_env = _run([ELA, "cluster", "runtime-env"], env).strip()
+        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
+                  "--runtime-env-json", runtime_env, "--", "python", "orchestration/gst_iter.py",
+                  "preset=smoke", "telemetry=false"]  # fmt: skip
+        log = _run(submit, env)
+    finally:
+        _run([ELA, "cluster", "down"], env)
+    assert "student-iter1" in log and "NDCG" in log
+    client, runs = _runs(home)
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    parent = parents[0]
+    children = {
+        r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id
+    }
+    assert {"scenes", "clip", "regions", "gold", "teacher", "questioner", "iir", "iter1"} <= set(children)
+    it = children["iter1"]
+    assert {"ndcg", "mrr", "r_at_1", "r_at_5", "r_at_10", "mean"} <= set(it.data.metrics)
+    steps = {r.info.run_name for r in runs if r.data.tags.get("mlflow.parentRunId") == it.info.run_id}
+    assert steps == {"generate", "filter", "student", "evaluate", "samples"}
+    assert 0.0 <= it.data.metrics["ndcg"] <= 1.0
+    iir = children["iir"].data.metrics
+    assert iir["retrieved"] == 16 and iir["ood_in_pool"] == 12
+    # the results land in the submitter's ELA_HOME: silver shards, checkpoints, the report
+    store = RunStore(parent.info.run_id, home=str(home))
+    silver = list(store.iter_jsonl("silver/iter1"))
+    assert len(silver) == 16 and all(len(d["rounds"]) == 3 for d in silver)
+    assert all(r["ppl"] > 0 for d in silver for r in d["rounds"])
+    filtered = list(store.iter_jsonl("filtered/iter1"))
+    kept = sum(r["kept"] for d in filtered for r in d["rounds"])
+    assert kept == sum(r["ppl"] < 50.0 for d in silver for r in d["rounds"])
+    assert (Path(store.root) / "checkpoints" / "student-iter1.pt").exists()
+    artifacts = {a.path for a in client.list_artifacts(parent.info.run_id, "report")}
+    assert {"report/table.txt", "report/metrics.png"} <= artifacts
+
+
+@pytest.mark.slow
+def test_an_interrupted_job_resumes_in_the_same_run(tmp_path: Path) -> None:
+    home = tmp_path / "home"
+    env = _env(home, tmp_path)
+    cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
+    log_file = open(tmp_path / "first.log", "w")  # noqa: SIM115 (the child writes it while we poll)
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    state_files = []
+    deadline = time.time() + 400
+    while time.time() < deadline and proc.poll() is None:
+        state_files = list((home / "runs").glob("*/state.json")) if (home / "runs").exists() else []
+        if state_files and "teacher" in json.loads(state_files[0].read_text() or "{}"):
+            break
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its in-process Ray die mid-job
+    proc.wait()
+    log_file.close()
+    assert state_files, (tmp_path / "first.log").read_text()[-3000:]
+    run_id = state_files[0].parent.name
+    before = json.loads(state_files[0].read_text())
+    assert "teacher" in before and "iter1/evaluate" not in before
+
+    log = _run([*cmd, f"resume={run_id}"], env)
+    assert "teacher: done earlier, skipped" in log and "scenes: done earlier, skipped" in log
+    after = json.loads(state_files[0].read_text())
+    assert "iter1/evaluate" in after and after["teacher"] == before["teacher"]
+    client, runs = _runs(home)
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
+    teachers = [
+        r for r in runs if r.info.run_name == "teacher" and r.data.tags.get("mlflow.parentRunId") == run_id
+    ]
+    assert len(teachers) == 1  # the finished stage was not run again
