@@ -1,0 +1,66 @@
+"""Fixtures shared by every layer's tests: a real local Ray, an isolated ELA_HOME, EGL rendering."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+
+# MuJoCo picks its GL backend at import time, which may happen while tests are collected.
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+@pytest.fixture(autouse=True)
+def _mujoco_gl(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Headless rendering in every test unless the caller chose a backend."""
+    if not os.environ.get("MUJOCO_GL"):
+        monkeypatch.setenv("MUJOCO_GL", "egl")
+
+
+@pytest.fixture
+def ela_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A fresh ELA_HOME under tmp_path, with the MLflow store inside it."""
+    home = tmp_path / "ela"
+    home.mkdir()
+    monkeypatch.setenv("ELA_HOME", str(home))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{home}/mlflow.db")
+    return home
+
+
+@pytest.fixture(scope="session")
+def ray_local() -> Iterator[object]:
+    """An in-process local Ray with 2 CPUs on 127.0.0.1 and no dashboard, shared by the session.
+
+    Yields the ``ray`` module. Always a new local instance (``address="local"``), never a cluster
+    that ``ela cluster up`` or another engineer started on this machine. Workers get the test
+    folders on their sys.path, so actors and tasks defined in test modules load there.
+    """
+    import ray
+    from ray.job_config import JobConfig
+
+    from ela.platform.cluster import ensure_token
+
+    if ray.is_initialized():  # some test connected already: reuse, and leave it to its owner
+        yield ray
+        return
+    ensure_token()  # token auth stays on; the token file is created if missing, never printed
+    test_dirs = sorted({str(p.parent) for p in TESTS.rglob("test_*.py")} | {str(TESTS)})
+    ray.init(
+        address="local",
+        job_config=JobConfig(_py_driver_sys_path=test_dirs),
+        num_cpus=2,
+        include_dashboard=False,
+        _node_ip_address="127.0.0.1",
+        object_store_memory=256 * 1024 * 1024,
+        logging_level="warning",
+        configure_logging=True,
+    )
+    try:
+        yield ray
+    finally:
+        ray.shutdown()

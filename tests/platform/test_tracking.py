@@ -1,0 +1,136 @@
+"""Tracker against a real MLflow sqlite store in a temporary ELA_HOME, read back with MlflowClient."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+import pytest
+from mlflow.tracking import MlflowClient
+
+from ela.orchestration.ui_cmd import ui_command
+from ela.platform.tracking import PARENT_TAG, Tracker, artifact_root, tracking_uri
+
+matplotlib.use("Agg")
+
+
+@dataclass
+class ModelCfg:
+    width: int = 64  # hidden units
+    layers: list[int] = field(default_factory=lambda: [1, 2])  # a list, flattened by index
+
+
+@dataclass
+class RootCfg:
+    seed: int = 7  # the run's seed
+    model: ModelCfg = field(default_factory=ModelCfg)  # nested config
+    note: str = "x" * 7000  # longer than MLflow's 6000-character param limit
+
+
+def _artifacts(client: MlflowClient, run_id: str, path: str | None = None) -> set[str]:
+    out: set[str] = set()
+    for item in client.list_artifacts(run_id, path):
+        out |= _artifacts(client, run_id, item.path) if item.is_dir else {item.path}
+    return out
+
+
+def test_parent_and_nested_runs_read_back(ela_home: Path, tmp_path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    tracker = Tracker("unit", run_name="job", tags={"pipeline": "test"})
+    tracker.log_config(RootCfg())
+    extra = tmp_path / "notes.txt"
+    extra.write_text("hello")
+    tracker.log_file(extra, artifact_path="files")
+    with tracker.stage("iter0", params={"lr": 0.1}) as stage:
+        assert tracker.active_run_id == stage.run_id and not stage.resumed
+        tracker.log_metrics({"loss": 1.0, "acc": 0.25}, step=0)
+        tracker.log_metrics({"loss": 0.5}, step=1)
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [1.0, 0.5])
+        tracker.log_figure(fig, "plots/loss.png")
+        plt.close(fig)
+        tracker.log_text("done", "summary.txt")
+    assert tracker.active_run_id == tracker.run_id
+    tracker.end()
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{ela_home}/mlflow.db")
+    parent = client.get_run(tracker.run_id)
+    assert parent.info.status == "FINISHED" and parent.info.run_name == "job"
+    assert parent.data.tags["pipeline"] == "test"
+    assert parent.data.params["seed"] == "7"
+    assert parent.data.params["model.width"] == "64"
+    assert parent.data.params["model.layers.1"] == "2"
+    assert parent.data.params["note"] == "x" * 6000  # cut to MLflow's limit
+    assert _artifacts(client, tracker.run_id) == {"config.yaml", "files/notes.txt"}
+    exp = client.get_experiment(parent.info.experiment_id)
+    assert exp.artifact_location == Path(artifact_root(), "unit").as_uri()
+    assert Path(artifact_root()).is_relative_to(ela_home)
+
+    nested = client.get_run(stage.run_id)
+    assert nested.data.tags[PARENT_TAG] == tracker.run_id
+    assert nested.info.run_name == "iter0" and nested.info.status == "FINISHED"
+    assert nested.data.params == {"lr": "0.1"}
+    history = client.get_metric_history(stage.run_id, "loss")
+    assert [(m.step, m.value) for m in history] == [(0, 1.0), (1, 0.5)]
+    assert nested.data.metrics["acc"] == 0.25
+    assert _artifacts(client, stage.run_id) == {"plots/loss.png", "summary.txt"}
+
+
+def test_resume_by_id_continues_the_same_runs(ela_home: Path) -> None:
+    first = Tracker("resume", run_name="job")
+    first.log_config({"steps": 3})
+    with first.stage("collect"):
+        first.log_metrics({"episodes": 10})
+    with pytest.raises(RuntimeError), first.stage("train"):
+        first.log_metrics({"loss": 2.0}, step=0)
+        raise RuntimeError("killed mid-stage")
+    train_id = first.find_stage("train").info.run_id
+    first.end("FAILED")
+
+    again = Tracker("resume", run_id=first.run_id)
+    assert again.run_id == first.run_id
+    again.log_config({"steps": 3})  # the same config again is fine
+    with pytest.raises(ValueError, match="steps"):
+        again.log_params({"steps": 4})
+    assert again.stage_done("collect") and not again.stage_done("train")
+    with again.stage("train") as stage:
+        assert stage.resumed and stage.run_id == train_id
+        again.log_metrics({"loss": 1.0}, step=1)
+    again.end()
+
+    client = MlflowClient(tracking_uri=tracking_uri())
+    assert client.get_run(first.run_id).info.status == "FINISHED"
+    children = client.search_runs([again.experiment_id], f"tags.`{PARENT_TAG}` = '{first.run_id}'")
+    assert sorted(r.info.run_name for r in children) == ["collect", "train"]
+    history = client.get_metric_history(train_id, "loss")
+    assert [(m.step, m.value) for m in history] == [(0, 2.0), (1, 1.0)]
+    assert client.get_run(train_id).info.status == "FINISHED"
+
+
+def test_tracking_uri_env_override(ela_home: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("MLFLOW_TRACKING_URI")
+    assert tracking_uri() == f"sqlite:///{ela_home}/mlflow.db"
+    other = tmp_path / "elsewhere" / "store.db"
+    other.parent.mkdir()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{other}")
+    tracker = Tracker("override")
+    tracker.log_metrics({"x": 1.0})
+    tracker.end()
+    assert other.is_file() and not (ela_home / "mlflow.db").exists()
+    run = MlflowClient(tracking_uri=f"sqlite:///{other}").get_run(tracker.run_id)
+    assert run.data.metrics == {"x": 1.0}
+
+
+def test_ela_ui_command_opens_the_store_on_localhost(ela_home: Path) -> None:
+    cmd = ui_command(5123)
+    assert cmd[cmd.index("--host") + 1] == "127.0.0.1"
+    assert cmd[cmd.index("--port") + 1] == "5123"
+    assert cmd[cmd.index("--backend-store-uri") + 1] == f"sqlite:///{ela_home}/mlflow.db"
+    assert cmd[cmd.index("--default-artifact-root") + 1] == str(ela_home / "mlartifacts")
+    # Starting the server takes 25-50 s on a loaded machine; check the flags exist instead.
+    help_text = subprocess.run(cmd[:4] + ["--help"], capture_output=True, text=True, check=True).stdout
+    for flag in ("--backend-store-uri", "--default-artifact-root", "--host", "--port"):
+        assert flag in help_text
