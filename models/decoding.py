@@ -47,6 +47,12 @@ def sample(
     done = torch.zeros(b, dtype=torch.bool, device=device)
     out: list[list[int]] = [[] for _ in range(b)]
     n = cfg.block_ngram
+    # per row: (n-1)-token prefix -> the tokens that would complete a banned n-gram
+    blocked: list[dict[tuple[int, ...], set[int]]] = [{} for _ in range(b)]
+    if n > 0:
+        for row in range(b):
+            for gram in banned[row] if banned is not None else ():
+                blocked[row].setdefault(gram[:-1], set()).add(gram[-1])
     for step in range(cfg.max_len):
         if caches is not None:
             logits = model.decode(memory, tokens[:, -1:], caches, start=step)[:, -1]
@@ -57,20 +63,20 @@ def sample(
         logits[:, bos] = float("-inf")
         if n > 0:
             for row in range(b):
-                prefix = tuple(out[row][-(n - 1) :]) if n > 1 else ()
-                if done[row] or len(prefix) < n - 1:
-                    continue
-                seen = ngrams(out[row], n) | (banned[row] if banned is not None else set())
-                for gram in seen:
-                    if gram[:-1] == prefix:
-                        logits[row, gram[-1]] = float("-inf")
+                if not done[row] and len(out[row]) >= n - 1:
+                    hits = blocked[row].get(tuple(out[row][len(out[row]) - (n - 1) :]))
+                    if hits:
+                        logits[row, list(hits)] = float("-inf")
         top, idx = logits.topk(min(cfg.top_k, logits.shape[-1]), dim=-1)
         choice = torch.multinomial(top.softmax(-1), 1, generator=generator)
         nxt = idx.gather(-1, choice).squeeze(-1)
         nxt = torch.where(done, torch.full_like(nxt, eos), nxt)
-        for row in range(b):
-            if not done[row] and nxt[row].item() != eos:
-                out[row].append(int(nxt[row]))
+        for row, token in enumerate(nxt.tolist()):
+            if not done[row] and token != eos:
+                out[row].append(token)
+                if n > 0 and len(out[row]) >= n:  # the row may not repeat its own n-grams either
+                    gram = tuple(out[row][-n:])
+                    blocked[row].setdefault(gram[:-1], set()).add(gram[-1])
         done |= nxt == eos
         tokens = torch.cat([tokens, nxt[:, None]], dim=1)
         if bool(done.all()):

@@ -62,7 +62,9 @@ class DecoderBlock(nn.Module):
             cache["k"], cache["v"] = k, v
         # new queries attend to every cached position and causally among themselves
         t_new, t_all = q.shape[2], k.shape[2]
-        causal = torch.ones(t_new, t_all, dtype=torch.bool, device=x.device).tril(t_all - t_new)
+        causal = None  # one new query may see every position
+        if t_new > 1:
+            causal = torch.ones(t_new, t_all, dtype=torch.bool, device=x.device).tril(t_all - t_new)
         p = self.drop.p if self.training else 0.0
         x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal, p))))
         mk, mv = memory_kv

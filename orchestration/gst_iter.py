@@ -44,6 +44,7 @@ class GSTConfig:
     actors: int = 2  # generator actors
     shard_size: int = 25  # images per generation shard
     samples: int = 3  # validation images drawn with their gold and silver dialogs per iteration
+    judge_images: int = 40  # validation scenes for the automated human evaluation (§3.7)
     bus: BusConfig = field(default_factory=BusConfig)
     telemetry: bool = True  # publish progress on the zenoh bus (never blocks the work)
     seed: int = 0

@@ -23,7 +23,14 @@ from ela.platform.store import RunStore
 from ela.platform.tracking import Tracker
 from ela.platform.visdial import write_dense, write_dialogs
 from ela.workers.fleet import run_fleet
-from ela.workers.gst import PerplexityFilter, Questioner, Teacher, generate_dialogs
+from ela.workers.gst import (
+    PerplexityFilter,
+    Questioner,
+    Teacher,
+    generate_dialogs,
+    judge_against_scenes,
+    silver_accuracy,
+)
 from ela.workers.gst_actors import GenerationActor, evaluate_checkpoint, train_dialog_model
 from ela.workers.gst_data import GOLD_SPLITS, RegionWorker, SceneWorker, n_shards, read_regions, read_scenes
 
@@ -277,6 +284,22 @@ class GSTJob:
         self.stage(f"iter{it}/student", lambda: self.train("student", f"student-iter{it}", silver))
         self.stage(f"iter{it}/evaluate", lambda: self.evaluate(self.state[f"iter{it}/student"]["checkpoint"]))
         self.stage(f"iter{it}/samples", lambda: self.samples(it, teacher))
+        self.stage(f"iter{it}/judge", lambda: self.judge(it, teacher))
+
+    def judge(self, it: int, teacher: str) -> dict:
+        """§3.7 automated: student vs its teacher on the same generated questions about validation
+        scenes (win/lose/tie), and the accuracy of the silver answers the filter kept and dropped."""
+        cfg = self.cfg
+        images = read_scenes(self.store, "val")[: cfg.judge_images]
+        regions = ray.get(self.regions)
+        questioner = Questioner(self.state["questioner"]["checkpoint"], cfg.sampling)
+        student = Teacher(self.state[f"iter{it}/student"]["checkpoint"])
+        result = judge_against_scenes(
+            questioner, Teacher(teacher), student, images, regions, cfg.rounds, cfg.seed
+        )
+        graphs = {s["image_id"]: s["graph"] for s in read_scenes(self.store, "pool")}
+        result.update(silver_accuracy(self.store.iter_jsonl(f"filtered/iter{it}"), graphs))
+        return result
 
     def samples(self, it: int, teacher: str) -> dict:
         """Fig. 3.5: validation scenes beside their gold dialog and a silver one by this iteration's pair."""

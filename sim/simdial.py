@@ -317,3 +317,65 @@ def judge(truth: Fact, answer: str) -> bool:
             truth.value == "large" and "big" in words
         )
     return all(w in words for w in _label(truth.value).split())
+
+
+_COUNT_ALL = ("how many objects are there?", "how many things are on the table?")
+_TABLE = ("what color is the table?", "what does the table look like?")
+_LIGHT = ("how is the lighting?", "is the room bright?", "is it bright or dim?")
+_RELATIONS = ("left of", "right of", "behind", "in front of")
+
+
+def truth_of(question: str, graph: dict, categories: list[str]) -> Fact | None:
+    """The true answer to a question phrased as the simulated questioner phrases them, from the scene
+    graph; None for a question it cannot judge (free-form, ambiguous, or a pronoun follow-up)."""
+    import re
+
+    q = " ".join(question.lower().replace("colour", "color").split())
+    q = re.sub(r"\s+\?", "?", q)
+    asker = SimQuestioner(graph, categories, random.Random(0))
+    by_label = {_label(c): c for c in categories} | {plural(c): c for c in categories}
+
+    def unique(label: str) -> dict | None:
+        cat = by_label.get(label)
+        found = [o for o in asker.objects if o["category"] == cat]
+        return found[0] if len(found) == 1 else None
+
+    if q in _COUNT_ALL:
+        return Fact("count", str(sum(asker._seen(o) for o in asker.objects)))
+    if q in _TABLE:
+        return Fact("table", graph["table"]["color"])
+    if q in _LIGHT:
+        return Fact("light", graph["lighting"])
+    if m := re.fullmatch(r"(?:is there a|do you see a|can you see any) (.+)\?", q):
+        cat = by_label.get(m[1])
+        if cat is None:
+            return None
+        found = [o for o in asker.objects if o["category"] == cat]
+        if not found:
+            return Fact("yesno", "no")
+        return Fact("yesno", "yes") if any(asker._seen(o) for o in found) else Fact("unknown", "unknown")
+    if m := re.fullmatch(r"how many (.+) (?:are there|can you see)\?", q):
+        cat = by_label.get(m[1])
+        return None if cat is None else Fact("count", str(sum(asker._seen(o) for o in asker.objects
+                                                              if o["category"] == cat)))  # fmt: skip
+    if m := re.fullmatch(r"(?:what|which) color is the (.+)\?", q):
+        obj = unique(m[1])
+        return None if obj is None else asker._color_of(obj)
+    if m := re.fullmatch(r"what is the (\w+) (?:object|thing)\?", q):
+        found = [o for o in asker.objects if o["color"] == m[1]]
+        if len(found) != 1:
+            return None
+        return Fact("category", found[0]["category"]) if asker._seen(found[0]) else Fact("unknown", "unknown")
+    if m := re.fullmatch(r"(?:is the (.+) big or small|how big is the (.+)|what size is the (.+))\?", q):
+        obj = unique(next(g for g in m.groups() if g))
+        return None if obj is None else asker._size_of(obj)
+    if m := re.fullmatch(r"what is to the (left|right) of the (.+)\?", q):
+        obj = unique(m[2])
+        return None if obj is None else asker._neighbour(obj, f"{m[1]} of")
+    if m := re.fullmatch(r"is the (.+?) (left of|right of|behind|in front of) the (.+)\?", q):
+        a, b = unique(m[1]), unique(m[3])
+        if a is None or b is None or a is b:
+            return None
+        holds = {"subject": a["id"], "relation": m[2], "object": b["id"]} in graph.get("relations", [])
+        return Fact("yesno", "yes" if holds else "no")
+    return None

@@ -236,3 +236,63 @@ class VisDialEvaluator:
                 relevance = torch.tensor([dense[where[i][0]]["relevance"] for i in rows])
                 metrics["ndcg"] = ndcg(scores[rows], relevance)
         return metrics
+
+
+def judge_against_scenes(
+    questioner: Questioner,
+    first: Teacher,
+    second: Teacher,
+    images: Sequence[dict],
+    regions: dict[int, torch.Tensor],
+    rounds: int = 5,
+    seed: int = 0,
+) -> dict:
+    """The human evaluation of §3.7, automated: SimDial knows the truth. The questioner asks, ``first``
+    answers (its answers form the history), ``second`` answers the same questions with the same
+    history; each answer that can be judged from the scene graph (``images[i]["graph"]``) is right or
+    wrong. Returns win / lose / tie rates of ``second`` over ``first`` as in Table 3.5."""
+    from ela.sim.objects import CATEGORIES
+    from ela.sim.simdial import judge, truth_of
+
+    categories = sorted(CATEGORIES)
+    gen = torch.Generator().manual_seed(seed)
+    dialogs = [{"image_id": im["image_id"], "caption": im["caption"], "rounds": []} for im in images]
+    win = lose = tie = 0
+    for _ in range(rounds):
+        questions = questioner.ask(dialogs, regions, gen)
+        answers_a = first.answer(dialogs, questions, regions, gen)
+        answers_b = second.answer(dialogs, questions, regions, gen)
+        for im, d, q, (a, _), (b, _) in zip(images, dialogs, questions, answers_a, answers_b, strict=True):
+            d["rounds"].append({"question": q, "answer": a})
+            truth = truth_of(q, im["graph"], categories)
+            if truth is None:
+                continue
+            ok_a, ok_b = judge(truth, a), judge(truth, b)
+            win, lose, tie = win + (ok_b and not ok_a), lose + (ok_a and not ok_b), tie + (ok_a == ok_b)
+    n = max(1, win + lose + tie)
+    return {"judged": win + lose + tie, "win": win / n, "lose": lose / n, "tie": tie / n}
+
+
+def silver_accuracy(dialogs: Sequence[dict], graphs: dict[int, dict]) -> dict:
+    """Accuracy of the silver answers the perplexity filter kept and dropped, judged against the scene
+    graphs of in-domain images (does low perplexity mean correct, as §3.3 hypothesizes?)."""
+    from ela.sim.objects import CATEGORIES
+    from ela.sim.simdial import judge, truth_of
+
+    categories = sorted(CATEGORIES)
+    tally = {True: [0, 0], False: [0, 0]}  # kept -> [right, judged]
+    for d in dialogs:
+        graph = graphs.get(d["image_id"])
+        if graph is None:
+            continue
+        for r in d["rounds"]:
+            truth = truth_of(r["question"], graph, categories)
+            if truth is not None:
+                tally[bool(r["kept"])][0] += judge(truth, r["answer"])
+                tally[bool(r["kept"])][1] += 1
+    out = {}
+    for kept, (right, judged) in tally.items():
+        name = "kept" if kept else "dropped"
+        out[f"{name}_judged"] = judged
+        out[f"{name}_accuracy"] = right / judged if judged else float("nan")
+    return out

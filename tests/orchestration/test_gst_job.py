@@ -68,8 +68,11 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     assert {"scenes", "clip", "regions", "gold", "teacher", "questioner", "iir", "iter1"} <= set(children)
     it = children["iter1"]
     assert {"ndcg", "mrr", "r_at_1", "r_at_5", "r_at_10", "mean"} <= set(it.data.metrics)
-    steps = {r.info.run_name for r in runs if r.data.tags.get("mlflow.parentRunId") == it.info.run_id}
-    assert steps == {"generate", "filter", "student", "evaluate", "samples"}
+    steps = {r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == it.info.run_id}
+    assert set(steps) == {"generate", "filter", "student", "evaluate", "samples", "judge"}
+    judged = steps["judge"].data.metrics
+    if judged["judged"] > 0:  # win + lose + tie cover every judged answer
+        assert abs(judged["win"] + judged["lose"] + judged["tie"] - 1.0) < 1e-9
     assert 0.0 <= it.data.metrics["ndcg"] <= 1.0
     iir = children["iir"].data.metrics
     assert iir["retrieved"] == 16 and iir["ood_in_pool"] == 12

@@ -128,3 +128,24 @@ def test_judge(truth, answer, expected):
 def test_plural():
     assert [plural(c) for c in ("mug", "box", "toy_car", "dice", "strawberry")] == [
         "mugs", "boxes", "toy cars", "dice", "strawberries"]  # fmt: skip
+
+
+def test_truth_of_recovers_the_questioners_facts():
+    """Every question the simulated questioner asks about uniquely named things is judged to the
+    same truth by parsing the question alone (the basis of the automated human evaluation)."""
+    from ela.sim.simdial import truth_of
+
+    graph = _graph()
+    judged = 0
+    for seed in range(40):
+        q = SimQuestioner(graph, CATEGORIES, random.Random(seed))
+        for _ in range(10):
+            q.focus = None  # no pronoun follow-ups: those need the dialog
+            question, fact = q.ask()
+            parsed = truth_of(question, graph, CATEGORIES)
+            if parsed is not None:
+                judged += 1
+                assert parsed == fact, question
+    assert judged > 250
+    assert truth_of("what colour is the apple?", graph, CATEGORIES) is None  # two apples: ambiguous
+    assert truth_of("tell me a story", graph, CATEGORIES) is None

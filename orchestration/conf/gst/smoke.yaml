@@ -8,3 +8,4 @@ retrieve: 16
 rounds: 3
 shard_size: 8
 samples: 2
+judge_images: 8
