@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from ela.models.clip import ClipConfig
 from ela.models.decoding import SamplingConfig
+from ela.orchestration.gst_import import VisDialFiles
 from ela.platform.bus import BusConfig
 from ela.workers.gst import DialogTrainConfig
 from ela.workers.gst_data import SimDialConfig
@@ -28,6 +29,7 @@ class GSTConfig:
     resume: str = ""  # the MLflow run id of an interrupted job to continue
     experiment: str = "gst"  # MLflow experiment
     data: SimDialConfig = field(default_factory=SimDialConfig)
+    visdial: VisDialFiles = field(default_factory=VisDialFiles)  # real VisDial instead of SimDial
     clip: ClipConfig = field(default_factory=ClipConfig)
     clip_pretrain: bool = True  # use the tiny CLIP pretrained on the sim's pairs (built once, cached)
     dialog: DialogTrainConfig = field(default_factory=DialogTrainConfig)

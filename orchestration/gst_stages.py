@@ -15,6 +15,7 @@ import torch
 
 from ela.models.iir import fit_gaussian, select_in_domain_with_scores
 from ela.models.text import WordTokenizer
+from ela.orchestration.gst_import import import_visdial
 from ela.orchestration.gst_iter import GSTConfig
 from ela.orchestration.gst_report import log_report, sample_figure
 from ela.platform.bus import open_bus, telemetry_key
@@ -107,10 +108,13 @@ class GSTJob:
         cfg = self.cfg
         if not cfg.resume:
             self.tracker.log_config(cfg)
-        self.stage("scenes", self.render_scenes)
-        clip = self.stage("clip", self.clip_checkpoint)
-        self.stage("regions", lambda: self.encode_regions(clip["checkpoint"]))
-        gold = self.stage("gold", self.gold_dialogs)
+        if cfg.visdial.train:  # real VisDial with precomputed features, through the same stages after this
+            gold = self.stage("import", lambda: import_visdial(self.store, cfg.visdial, cfg.gold_fraction))
+        else:
+            self.stage("scenes", self.render_scenes)
+            clip = self.stage("clip", self.clip_checkpoint)
+            self.stage("regions", lambda: self.encode_regions(clip["checkpoint"]))
+            gold = self.stage("gold", self.gold_dialogs)
         self.stage("teacher", lambda: self.train("teacher", "teacher"))
         self.stage("questioner", lambda: self.train("questioner", "questioner"))
         rows = {
@@ -201,6 +205,8 @@ class GSTJob:
     def dense(self, split: str) -> dict:
         from ela.platform.visdial import read_dense
 
+        if not Path(self.store.path("gold", f"{split}_dense.json")).exists():
+            return {}
         dense = read_dense(self.store.path("gold", f"{split}_dense.json"))
         return {i: {"round_id": a.round_id, "relevance": a.relevance} for i, a in dense.items()}
 
@@ -218,12 +224,15 @@ class GSTJob:
         return {**metrics, "checkpoint": path}
 
     def evaluate(self, checkpoint: str) -> dict:
+        """The VisDial protocol on val (and on test when the run has one); test metrics are prefixed."""
+        splits = [s for s in ("val", "test") if Path(self.store.path("gold", f"{s}.json")).exists()]
         refs = [
-            evaluate_checkpoint.remote(checkpoint, self.gold(s), self.regions, self.dense(s))
-            for s in ("val", "test")
+            evaluate_checkpoint.remote(checkpoint, self.gold(s), self.regions, self.dense(s)) for s in splits
         ]
-        val, test = ray.get(refs)
-        return {**val, **{f"test_{k}": v for k, v in test.items()}}
+        out = {}
+        for split, metrics in zip(splits, ray.get(refs), strict=True):
+            out.update({(k if split == "val" else f"test_{k}"): v for k, v in metrics.items()})
+        return out
 
     def retrieve(self, n_gold: int) -> dict:
         """IIR: a Gaussian over the gold images' CLIP features; keep the M most likely unlabeled images."""
@@ -290,7 +299,9 @@ class GSTJob:
         """§3.7 automated: student vs its teacher on the same generated questions about validation
         scenes (win/lose/tie), and the accuracy of the silver answers the filter kept and dropped."""
         cfg = self.cfg
-        images = read_scenes(self.store, "val")[: cfg.judge_images]
+        images = [s for s in read_scenes(self.store, "val") if s["graph"]][: cfg.judge_images]
+        if not images:  # real VisDial: no scene graph to judge against
+            return {"judged": 0}
         regions = ray.get(self.regions)
         questioner = Questioner(self.state["questioner"]["checkpoint"], cfg.sampling)
         student = Teacher(self.state[f"iter{it}/student"]["checkpoint"])
