@@ -1,0 +1,335 @@
+"""The tabletop environment of CLIP-RT (Sec. 5.3-5.4) as a Gymnasium env.
+
+An episode: a task (sim/tasks/) draws a scene from the seed, the arm starts at home, and each step
+takes a language action (a vocabulary id 0-49, Fig. 5.3) or a raw end-effector command (7 values in
+the vocabulary layout dx, dy, dz m; droll, dpitch, dyaw deg; gripper 1 open / 0 closed / None keep,
+or 8 values with the wrist rotation before the gripper), solves IK, steps MuJoCo until the arm
+settles and observes the result. `get_state`/`reset_to` replay any state exactly.
+
+With a bus (ela.platform.bus.Bus) it publishes under ela/<run_id>/<role>/<worker>/<stream>:
+joint_state, ee_pose, action (text and delta), frame (PNG) and episode (reset / end events).
+With a recorder (ela.platform.recorder.McapRecorder) the same messages go to an MCAP file.
+Telemetry never fails the step: the bus drops what it cannot send.
+"""
+
+from __future__ import annotations
+
+import io
+import string
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from PIL import Image
+
+from ela.sim.actions import Action, Vocabulary
+from ela.sim.arm import Arm, EECommand, MoveResult
+from ela.sim.scene import build_scene
+from ela.sim.tasks import make_task
+from ela.sim.tasks.episode import names_graph
+
+PROPRIO = (
+    13  # 6 joint angles (rad), TCP position (3, m), TCP roll/pitch/yaw from home (3, deg), gripper (0..1)
+)
+_STATE = (
+    mujoco.mjtState.mjSTATE_INTEGRATION
+)  # everything mj_step reads: time, qpos, qvel, act, warmstart, ctrl...
+
+
+@dataclass
+class EnvConfig:
+    """How the env observes and reports; laptop defaults."""
+
+    task: str = "pick_up"  # a name in ela.sim.tasks.TASKS
+    image_size: int = 128  # px, square RGB (and depth) observations
+    depth: bool = False  # add a depth image (m) to the observation
+    camera: str = "front"  # camera the observation is rendered from
+    max_steps: int | None = None  # supervisions per episode; None = the task's max_steps
+    role: str = "sim"  # telemetry role in the key ela/<run_id>/<role>/<worker>/<stream>
+    frame_every: int = 1  # publish / record every n-th frame (0 = no frames)
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """PNG bytes of an [H, W, 3] uint8 image."""
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+class TabletopEnv(gym.Env):
+    """Language-action tabletop manipulation (see the module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(
+        self,
+        task: str = "pick_up",
+        image_size: int = 128,
+        depth: bool = False,
+        bus: Any = None,
+        run_id: str = "local",
+        worker: str = "env0",
+        recorder: Any = None,
+        config: EnvConfig | None = None,
+    ):
+        """task: a name in ela.sim.tasks.TASKS; image_size: px of the square observations; depth: add
+        a depth image (m); bus: an ela.platform.bus.Bus (or None) for telemetry under run_id/worker;
+        recorder: an ela.platform.recorder.McapRecorder (or None); config: all of these at once
+        (it wins over the keyword arguments)."""
+        self.cfg = config or EnvConfig(task=task, image_size=image_size, depth=depth)
+        self.task = make_task(self.cfg.task)
+        self.vocab: Vocabulary = self.task.vocab
+        self.bus, self.recorder, self.run_id, self.worker = bus, recorder, run_id, worker
+        self.max_steps = self.cfg.max_steps or self.task.max_steps
+        n = self.cfg.image_size
+        spaces = {
+            "rgb": gym.spaces.Box(0, 255, (n, n, 3), np.uint8),
+            "proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO,), np.float32),
+            "instruction": gym.spaces.Text(max_length=256, charset=string.printable),
+        }
+        if self.cfg.depth:
+            spaces["depth"] = gym.spaces.Box(0.0, np.inf, (n, n), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.action_space = gym.spaces.Discrete(len(self.vocab))  # raw 7-element commands are accepted too
+        self.scene = None
+        self.arm: Arm | None = None
+        self.seed_used: int | None = None
+        self.instruction = ""
+        self.steps = 0
+
+    # --- episode -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A new episode drawn from `seed` (random when None); returns (observation, info)."""
+        super().reset(seed=seed)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(1 << 31))
+        self._build(episode_seed)
+        self.task.setup(self.scene, self.arm)
+        self.steps = 0
+        obs = self._observe()
+        self._publish_event("reset", success=False)
+        self._publish_step(obs, None, None)
+        return obs, self._info(False, None, None)
+
+    def _build(self, seed: int) -> None:
+        if self.scene is not None:
+            self.scene.close()
+        spec = self.task.scene_spec(np.random.default_rng(seed))
+        self.scene = build_scene(spec, with_arm=True, image_size=self.cfg.image_size)
+        self.arm = Arm(self.scene.model, self.scene.data, prefix="arm/")
+        self.seed_used = seed
+        self.instruction = self.task.instruction(names_graph(self.scene))
+
+    def step(self, action: int | Sequence[float | None] | np.ndarray):
+        """Apply a vocabulary id or a raw command; returns (obs, reward, terminated, truncated, info).
+
+        reward is 1 on success; the episode terminates on success and truncates at max_steps.
+        Raises ValueError for an unknown id or a bad command (nothing is applied then)."""
+        if self.scene is None:
+            raise RuntimeError("TabletopEnv.step called before reset()")
+        act, delta = self._parse(action)
+        result = self.arm.apply(delta)
+        self.steps += 1
+        success = bool(self.task.success(self.scene))
+        obs = self._observe()
+        truncated = not success and self.steps >= self.max_steps
+        self._publish_step(obs, act, delta)
+        if success or truncated:
+            self._publish_event("end", success=success)
+        return obs, float(success), success, truncated, self._info(success, act, delta, result)
+
+    def _parse(self, action) -> tuple[Action, tuple]:
+        """(the vocabulary action the step counts as, the delta to execute)."""
+        if isinstance(action, np.ndarray) and action.ndim == 0:  # e.g. a sampled Discrete action
+            action = action.item()
+        if isinstance(action, (int, np.integer)) and not isinstance(action, bool):
+            if int(action) not in self.vocab.by_id:
+                raise ValueError(f"action id {action!r}: expected a vocabulary id 0..{len(self.vocab) - 1}")
+            act = self.vocab[int(action)]
+            return act, act.delta
+        if isinstance(action, Action):
+            return action, action.delta
+        if isinstance(action, (str, bytes, dict)) or not isinstance(action, (Sequence, np.ndarray)):
+            raise ValueError(f"action {action!r}: expected a vocabulary id or a 7-element command")
+        values = [None if v is None else float(v) for v in np.asarray(action, dtype=object).ravel()]
+        cmd = EECommand.from_sequence(values)  # validates: NaN, inf, absurd sizes raise here
+        vocab_delta = (cmd.dx, cmd.dy, cmd.dz, cmd.droll, cmd.dpitch, cmd.dyaw + cmd.wrist, cmd.gripper)
+        return self.vocab.nearest(vocab_delta), tuple(values)
+
+    def teleop_action(self) -> Action:
+        """The scripted language teleoperator's supervision for the current state."""
+        return self.task.teleop(self.scene, self.arm)
+
+    # --- observation -------------------------------------------------------------------------
+    def proprio(self) -> np.ndarray:
+        """[13] float32: joint angles (rad), TCP position (m), roll/pitch/yaw from home (deg), gripper."""
+        pos, _ = self.arm.ee_pose()
+        q = self.arm.joint_state()["q"]
+        extra = [*pos, *self.arm.rpy_from_home(), self.arm.gripper_opening()]
+        return np.concatenate([q, extra]).astype(np.float32)
+
+    def _observe(self) -> dict:
+        rgb, depth = self.scene.render(self.cfg.camera, depth=self.cfg.depth)
+        obs = {"rgb": rgb, "proprio": self.proprio(), "instruction": self.instruction}
+        if self.cfg.depth:
+            obs["depth"] = depth.astype(np.float32)
+        return obs
+
+    def render(self) -> np.ndarray:
+        """The current RGB frame [H, W, 3] uint8."""
+        return self.scene.render(self.cfg.camera)[0]
+
+    def _info(self, success: bool, act: Action | None, delta, result: MoveResult | None = None) -> dict:
+        info = {
+            "success": success,
+            "task": self.task.name,
+            "seed": self.seed_used,
+            "instruction": self.instruction,
+            "steps": self.steps,
+            "supervision": None if act is None else act.id,
+            "supervision_text": None if act is None else act.text,
+            "delta": None if delta is None else list(delta),
+        }
+        if result is not None:
+            info.update(
+                pos_error=result.pos_error, rot_error_deg=result.rot_error_deg, clamped=result.clamped
+            )
+            info["clamp_reasons"] = list(result.reasons)
+        return info
+
+    # --- replay ------------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Everything needed to come back to this exact state (a plain, picklable dict)."""
+        model, data = self.scene.model, self.scene.data
+        state = np.empty(mujoco.mj_stateSize(model, _STATE))
+        mujoco.mj_getState(model, data, state, _STATE)
+        ref = self.arm.get_reference()
+        return {
+            "task": self.task.name,
+            "seed": self.seed_used,
+            "steps": self.steps,
+            "physics": state,
+            "arm_reference": None if ref is None else (ref[0].tolist(), ref[1].tolist()),
+        }
+
+    def reset_to(self, state: dict):
+        """Restore a `get_state` dict (rebuilding the scene if it came from another seed); returns
+        (observation, info) of that state."""
+        if state.get("task") != self.task.name:
+            raise ValueError(
+                f"reset_to: state of task {state.get('task')!r}, this env runs {self.task.name!r}"
+            )
+        if self.scene is None or state["seed"] != self.seed_used:
+            self._build(int(state["seed"]))
+        model, data = self.scene.model, self.scene.data
+        physics = np.asarray(state["physics"], dtype=float)
+        if physics.shape != (mujoco.mj_stateSize(model, _STATE),):
+            raise ValueError(f"reset_to: physics state has {physics.shape}, the scene expects another size")
+        mujoco.mj_setState(model, data, physics, _STATE)
+        mujoco.mj_forward(model, data)
+        self.arm.set_reference(state["arm_reference"])
+        self.steps = int(state["steps"])
+        obs = self._observe()
+        return obs, self._info(bool(self.task.success(self.scene)), None, None)
+
+    def close(self) -> None:
+        if self.scene is not None:
+            self.scene.close()
+            self.scene = None
+
+    # --- telemetry ---------------------------------------------------------------------------
+    def _key(self, stream: str) -> str:
+        from ela.platform.bus import telemetry_key
+
+        return telemetry_key(self.run_id, self.cfg.role, self.worker, stream)
+
+    def _emit(self, stream: str, message: dict) -> None:
+        if self.bus is not None:
+            self.bus.publish_json(self._key(stream), message)
+        if self.recorder is not None:
+            self.recorder.write_json(self._key(stream), message, log_time_ns=self._sim_time_ns())
+
+    def _sim_time_ns(self) -> int:
+        return int(round(self.scene.data.time * 1e9))
+
+    def _publish_event(self, event: str, success: bool) -> None:
+        if self.bus is None and self.recorder is None:
+            return
+        self._emit(
+            "episode",
+            {
+                "event": event,
+                "task": self.task.name,
+                "seed": self.seed_used,
+                "instruction": self.instruction,
+                "steps": self.steps,
+                "success": success,
+            },
+        )
+
+    def _publish_step(self, obs: dict, act: Action | None, delta) -> None:
+        if self.bus is None and self.recorder is None:
+            return
+        js = self.arm.joint_state()
+        pos, rot = self.arm.ee_pose()
+        t = self.scene.data.time
+        self._emit(
+            "joint_state",
+            {
+                "t": t,
+                "step": self.steps,
+                "q": js["q"].tolist(),
+                "qd": js["qd"].tolist(),
+                "fingers": js["fingers"].tolist(),
+            },
+        )
+        self._emit(
+            "ee_pose",
+            {
+                "t": t,
+                "step": self.steps,
+                "pos": pos.tolist(),
+                "rot": rot.ravel().tolist(),
+                "rpy_deg": self.arm.rpy_from_home().tolist(),
+                "gripper": self.arm.gripper_opening(),
+            },
+        )
+        if act is not None:
+            self._emit(
+                "action", {"t": t, "step": self.steps, "id": act.id, "text": act.text, "delta": list(delta)}
+            )
+        every = self.cfg.frame_every
+        if every and self.steps % every == 0:
+            png = encode_png(obs["rgb"])
+            if self.bus is not None:
+                self.bus.publish_bytes(self._key("frame"), png, encoding="image/png")
+            if self.recorder is not None:
+                self.recorder.write_image(
+                    self._key("frame"), png, format="png", log_time_ns=self._sim_time_ns()
+                )
+
+
+def teleop_episode(env: TabletopEnv, seed: int) -> tuple[list[dict], bool]:
+    """Language teleoperation of one episode (Sec. 5.3.3): the scripted teleoperator supervises from
+    reset(seed) until success or max_steps. Returns ([{"image", "instruction", "supervision",
+    "text", "delta"} per step, the image being the observation the supervision was given on], success)."""
+    obs, info = env.reset(seed=seed)
+    steps, success = [], False
+    for _ in range(env.max_steps):
+        action = env.teleop_action()
+        steps.append(
+            {
+                "image": obs["rgb"],
+                "instruction": obs["instruction"],
+                "supervision": action.id,
+                "text": action.text,
+                "delta": list(action.delta),
+            }
+        )
+        obs, _, terminated, truncated, info = env.step(action.id)
+        if terminated or truncated:
+            success = bool(info["success"])
+            break
+    return steps, success
