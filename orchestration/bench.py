@@ -1,4 +1,4 @@
-"""``ela bench NAME``: benchmarks that print their figures and the ratio to a baseline measured in the same run."""
+"""``ela bench NAME``: benchmarks that print their figures and the ratio to a baseline measured in one run."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import importlib
 BENCHES: dict[str, tuple[str, str]] = {
     "bus": ("bench_bus", "zenoh bus throughput: JSON and PNG frames, no subscriber vs slow subscriber"),
     "render": ("bench_render", "MuJoCo offscreen frames per second against the default quality"),
-    "gst": ("bench_gst", "GST generation: key-value cache vs recompute, dialogs/s with 1 and 2 generator actors"),
+    "gst": ("bench_gst", "GST generation: key-value cache vs recompute, dialogs/s with 1 and 2 actors"),
     "clip": ("bench_clip", "feature extraction images per second for 1 and 2 actors, batch sweep"),
     "policy": ("bench_policy", "CLIP-RT control steps per second: cached text embeddings vs the naive path"),
 }

@@ -22,7 +22,7 @@ from ela.models.decoding import SamplingConfig, sample
 from ela.models.dialog import DialogModel, DialogModelConfig
 from ela.models.text import WordTokenizer
 
-WORDS = ["what", "color", "is", "the", "mug", "bowl", "red", "blue", "green", "how", "many", "are", "there", "left", "right", "of", "it", "yes", "no"]
+WORDS = "what color is the mug bowl red blue green how many are there left right of it yes no"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -82,15 +82,18 @@ def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:
     for n in (1, 2):
         store = RunStore(f"bench-gst-{n}", home=str(folder))
         start = time.perf_counter()
-        run_fleet(lambda slot: GenerationActor.remote(store, str(path), str(path), sampling, regions),
-                  "generate_shard", list(range(len(shards))), n_actors=n,
+
+        def make(slot, store=store):
+            return GenerationActor.remote(store, str(path), str(path), sampling, regions)
+
+        run_fleet(make, "generate_shard", list(range(len(shards))), n_actors=n,
                   args=lambda k: ("silver", k, shards[k], args.rounds, 0))  # fmt: skip
         rates[n] = args.images / (time.perf_counter() - start)
     return rates
 
 
 def run(args: argparse.Namespace) -> int:
-    tok = WordTokenizer.build([" ".join(WORDS)])
+    tok = WordTokenizer.build([WORDS])
     console = Console()
     cached, naive, same = bench_cache(args, tok)
     table = Table(title=f"incremental decoding: {args.batch} sequences x {args.max_len} tokens, one process")

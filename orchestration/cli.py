@@ -13,14 +13,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ui": ("ui_cmd", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
     "monitor": ("monitor_cmd", "live table of the telemetry streams on the zenoh bus"),
     "bench": ("bench", "speed benchmarks: each prints its figures and the ratio to its baseline"),
-    "pretrain-clip": ("pretrain_clip_cmd", "pretrain the embedded tiny CLIP on the sim's image-caption pairs"),
+    "pretrain-clip": ("pretrain_clip_cmd", "pretrain the tiny CLIP on the sim's image-caption pairs"),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ela", description="ela: embodied language agents on Ray.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_text) in COMMANDS.items():
+    for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
 

@@ -47,6 +47,11 @@ class GSTConfig:
     shard_size: int = 25  # images per generation shard
     samples: int = 3  # validation images drawn with their gold and silver dialogs per iteration
     judge_images: int = 40  # validation scenes for the automated human evaluation (§3.7)
+    robustness: bool = True  # the attacks of §3.6 on the teacher and every student, at the end
+    epsilons: list[float] = field(default_factory=lambda: [0.01, 0.02, 0.05, 0.1])  # FGSM ε (Fig. 3.3)
+    mask_rates: list[float] = field(default_factory=lambda: [0.1, 0.2, 0.3, 0.4])  # random token attack
+    attack_seeds: int = 5  # seeds of the random token attack (Table 3.4)
+    mlm_steps: int = 300  # training steps of the dialog MLM that recovers masked history tokens
     bus: BusConfig = field(default_factory=BusConfig)
     telemetry: bool = True  # publish progress on the zenoh bus (never blocks the work)
     seed: int = 0

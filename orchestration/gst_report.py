@@ -88,3 +88,33 @@ def sample_figure(samples: Sequence[tuple]):
             ax.axis("off")
     fig.tight_layout()
     return fig
+
+
+def log_robustness(tracker, results: dict[str, dict], epsilons, rates, say: Callable[[str], None]) -> None:
+    """Fig. 3.3 (NDCG under FGSM by ε) and Table 3.4 (history attacks) for every model."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for name, r in results.items():
+        axes[0].plot([0.0, *epsilons], [100 * r["clean"], *(100 * r[f"fgsm_{e:g}"] for e in epsilons)],
+                     marker="o", label=name)  # fmt: skip
+        means = [100 * r[f"tokens_{p:g}"] for p in rates]
+        stds = [100 * r[f"tokens_{p:g}_std"] for p in rates]
+        axes[1].errorbar([100 * p for p in rates], means, yerr=stds, marker="o", capsize=3, label=name)
+    axes[0].set(xlabel="FGSM ε", ylabel="NDCG (%)", title="visual attack (eq. 3.4)")
+    axes[1].set(xlabel="masked history tokens (%)", ylabel="NDCG (%)", title="random token attack")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    tracker.log_figure(fig, "report/robustness.png")
+    plt.close(fig)
+    table = Table(title="robustness (NDCG %, validation dense rounds)")
+    cols = ["clean", *(f"fgsm_{e:g}" for e in epsilons), "coreference", *(f"tokens_{p:g}" for p in rates)]
+    table.add_column("model")
+    for col in cols:
+        table.add_column(col.replace("tokens_", "mask ").replace("fgsm_", "ε="), justify="right")
+    for name, r in results.items():
+        table.add_row(name, *(f"{100 * r[c]:.2f}" for c in cols))
+    console = Console(record=True, width=140)
+    console.print(table)
+    tracker.log_text(console.export_text(), "report/robustness.txt")
+    say("robustness table logged")

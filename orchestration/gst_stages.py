@@ -17,7 +17,7 @@ from ela.models.iir import fit_gaussian, select_in_domain_with_scores
 from ela.models.text import WordTokenizer
 from ela.orchestration.gst_import import import_visdial
 from ela.orchestration.gst_iter import GSTConfig
-from ela.orchestration.gst_report import log_report, sample_figure
+from ela.orchestration.gst_report import log_report, log_robustness, sample_figure
 from ela.platform.bus import open_bus, telemetry_key
 from ela.platform.cluster import connect
 from ela.platform.store import RunStore
@@ -32,7 +32,7 @@ from ela.workers.gst import (
     judge_against_scenes,
     silver_accuracy,
 )
-from ela.workers.gst_actors import GenerationActor, evaluate_checkpoint, train_dialog_model
+from ela.workers.gst_actors import GenerationActor, evaluate_checkpoint, robustness_of, train_dialog_model
 from ela.workers.gst_data import GOLD_SPLITS, RegionWorker, SceneWorker, n_shards, read_regions, read_scenes
 
 SPLITS = (*GOLD_SPLITS, "pool", "ood")
@@ -129,6 +129,29 @@ class GSTJob:
                 self.tracker.log_metrics(_numeric(_metric_view(rows[f"student-iter{it}"])), step=it)
             teacher = self.state[f"iter{it}/student"]["checkpoint"]
         log_report(self.tracker, rows, self.say)
+        if cfg.robustness:
+            self.stage("robustness", lambda: self.robustness(rows))
+
+    def robustness(self, rows: dict) -> dict:
+        """§3.6: NDCG of the teacher and each student under FGSM, the random token attack (a dialog MLM
+        trained on the gold corpus recovers the masked tokens) and the coreference attack."""
+        from ela.models.mlm import train_mlm
+
+        cfg = self.cfg
+        vocab = self.store.read_json("gold/vocab.json")
+        corpus = [" ".join([d["caption"], *(x for r in d["rounds"] for x in (r["question"], r["answer"]))])
+                  for d in self.gold("train")]  # fmt: skip
+        mlm = train_mlm(corpus, WordTokenizer(vocab), steps=cfg.mlm_steps, seed=cfg.seed)
+        checkpoints = {"teacher": self.state["teacher"]["checkpoint"]}
+        checkpoints |= {f"student-iter{i}": self.state[f"iter{i}/student"]["checkpoint"]
+                        for i in range(1, cfg.iterations + 1)}  # fmt: skip
+        dialogs, dense = self.gold("val"), self.dense("val")
+        refs = {name: robustness_of.remote(path, dialogs, dense, self.regions, mlm.state_dict(), vocab,
+                                           cfg.epsilons, cfg.mask_rates, cfg.attack_seeds)
+                for name, path in checkpoints.items()}  # fmt: skip
+        results = {name: ray.get(ref) for name, ref in refs.items()}
+        log_robustness(self.tracker, results, cfg.epsilons, cfg.mask_rates, self.say)
+        return {f"{name}/{k}": v for name, r in results.items() for k, v in r.items()}
 
     def per_shard(self, label: str, worker: type, init: tuple, method: str, done_stage: str) -> None:
         """Run ``worker(*init).<method>(split, index)`` over every shard of every split, exactly once."""

@@ -66,3 +66,18 @@ def train_dialog_model(
 def evaluate_checkpoint(checkpoint: str, dialogs: list[dict], regions: dict, dense: dict) -> dict:
     torch.set_num_threads(1)
     return VisDialEvaluator(checkpoint).evaluate(dialogs, regions, dense)
+
+
+@ray.remote(num_cpus=1)
+def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_state: dict,
+                  vocab: list[str], epsilons: list[float], rates: list[float],
+                  seeds: int) -> dict:  # fmt: skip
+    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst_robustness.py)."""
+    from ela.models.mlm import DialogMLM
+    from ela.workers.gst_robustness import RobustnessEvaluator, load_synonyms, robustness_report
+
+    torch.set_num_threads(1)
+    mlm = DialogMLM(len(vocab))
+    mlm.load_state_dict(mlm_state)
+    evaluator = RobustnessEvaluator(checkpoint, dialogs, dense, regions)
+    return robustness_report(evaluator, mlm.eval(), load_synonyms(), epsilons, rates, seeds)

@@ -110,8 +110,8 @@ class RobustnessEvaluator:
         return self.ndcg(history)
 
 
-def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM, synonyms: dict, epsilons: Sequence[float],
-                      rates: Sequence[float], seeds: int) -> dict:  # fmt: skip
+def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM, synonyms: dict,
+                      epsilons: Sequence[float], rates: Sequence[float], seeds: int) -> dict:  # fmt: skip
     """Every attack's NDCG for one checkpoint: ``clean``, ``fgsm_<ε>``, ``tokens_<rate>`` (mean and std
     over ``seeds``) and ``coreference``."""
     out = {"clean": evaluator.ndcg()}

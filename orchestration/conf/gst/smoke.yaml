@@ -9,3 +9,7 @@ rounds: 3
 shard_size: 8
 samples: 2
 judge_images: 8
+epsilons: [0.1]
+mask_rates: [0.3]
+attack_seeds: 1
+mlm_steps: 40

@@ -1,0 +1,176 @@
+"""The CLIP-RT learner: the plain loop learns a colour-coded task, and the Ray Train run (1 and 2
+workers, gloo on the CPU) reports per epoch, keeps replicas identical, and survives a NaN loss."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ela.models.clip import ClipConfig, save_checkpoint
+from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, load_cliprt, state_hash
+from ela.workers.cliprt_learner import CliprtLearner, LearnerConfig, NonFiniteLoss, train_cliprt
+from ela.workers.cliprt_samples import ImageLoader, as_samples, check_samples, split_heldout
+
+TEXTS = ["move arm left", "move arm right", "move arm up", "move arm down"]
+PARAPHRASES = ["shift the arm to the left", "go right", "raise the arm", "lower the arm"]
+COLOURS = np.array([[220, 30, 30], [30, 200, 30], [30, 30, 220], [220, 220, 30]])
+SIZE = 32  # image side, pixels: small keeps each step cheap on a loaded 2-core machine
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: two cores are shared with other test runs, and spinning threads thrash."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def colour_task(n: int, seed: int) -> list[dict]:
+    """Steps whose image colour says which of the 4 actions is right; supervision text varies."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        a = int(rng.integers(len(TEXTS)))
+        image = np.clip(COLOURS[a] + rng.normal(0, 20, (SIZE, SIZE, 3)), 0, 255).astype(np.uint8)
+        text = TEXTS[a] if rng.random() < 0.7 else PARAPHRASES[a]
+        out.append(
+            {
+                "image": image,
+                "instruction": "push the block",
+                "supervision": text,
+                "action_id": a,
+                "episode": i // 8,
+            }
+        )
+    return out
+
+
+def tiny_cfg(**kw) -> CLIPRTConfig:
+    return CLIPRTConfig(clip=ClipConfig(image_size=SIZE), **kw)
+
+
+def test_plain_learner_lowers_loss_and_beats_chance():
+    torch.manual_seed(0)
+    model = CLIPRT(tiny_cfg())
+    learner = CliprtLearner(model, LearnerConfig(lr=1e-3, batch_size=16))
+    train, held = colour_task(160, 0), colour_task(40, 1)
+    first = learner.fit_epoch(train, 0)
+    second = learner.fit_epoch(train, 1)
+    assert second["loss"] < first["loss"]
+    assert second["steps"] == 20
+    assert learner.evaluate(held, TEXTS, [0, 1, 2, 3])["heldout_accuracy"] > 0.5  # chance is 0.25
+
+
+def test_nan_loss_raises_before_the_step_and_leaves_weights():
+    torch.manual_seed(0)
+    model = CLIPRT(tiny_cfg())
+    learner = CliprtLearner(model, LearnerConfig(lr=1e30, batch_size=16, max_grad_norm=0))
+    data = colour_task(64, 0)
+    with pytest.raises(NonFiniteLoss, match="epoch 0"):
+        learner.fit_epoch(data, 0)
+    assert learner.step >= 1
+    before = state_hash(model)
+    with pytest.raises(NonFiniteLoss):
+        learner.fit_epoch(data, 1)
+    assert state_hash(model) == before  # no optimizer step on a NaN loss
+
+
+def test_batches_split_each_global_batch_between_replicas():
+    cfg = LearnerConfig(batch_size=8)
+    model = CLIPRT(tiny_cfg())
+    a, b = CliprtLearner(model, cfg, rank=0, world=2), CliprtLearner(model, cfg, rank=1, world=2)
+    for x, y in zip(a.batches(37, 3), b.batches(37, 3), strict=True):
+        assert len(x) == len(y) == 4 and not set(x) & set(y)
+    assert len(a.batches(37, 3)) == 4  # full global batches only
+    with pytest.raises(ValueError, match="multiple of num_workers=3"):
+        CliprtLearner(model, cfg, world=3)
+
+
+def test_samples_from_npz_shards_and_heldout_by_episode(tmp_path: Path):
+    images = np.random.default_rng(0).integers(0, 256, (5, 8, 8, 3), dtype=np.uint8)
+    np.savez(tmp_path / "shard-00000.npz", images=images)
+    load = ImageLoader()
+    np.testing.assert_array_equal(load(f"{tmp_path}/shard-00000.npz#3"), images[3])
+    with pytest.raises(FileNotFoundError, match="shard-00009.npz"):
+        load(f"{tmp_path}/shard-00009.npz#0")
+    with pytest.raises(ValueError, match="FILE.npz#ROW"):
+        load("no-row.npz")
+    with pytest.raises(ValueError, match=r"samples\[0\]: missing keys \['action_id'\]"):
+        check_samples([{"image": images[0], "instruction": "x", "supervision": "y"}], "samples")
+    data = colour_task(80, 0)
+    train, held = split_heldout(data, 0.2, seed=0)
+    assert len(held) == 16 and {s["episode"] for s in held}.isdisjoint({s["episode"] for s in train})
+
+
+def test_ray_train_one_worker_learns_then_a_nan_resume_keeps_the_last_good(ray_local, ela_home, tmp_path):
+    data, held = colour_task(160, 0), colour_task(40, 1)
+    cfg = LearnerConfig(epochs=2, lr=1e-3, batch_size=16, storage_path=str(tmp_path / "ray"), name="one")
+    out = tmp_path / "final" / "cliprt.pt"
+    result = train_cliprt(data, TEXTS, tiny_cfg(), cfg, heldout=held, out_path=out)
+    assert result.stopped == ""
+    assert [h["epoch"] for h in result.history] == [1, 2]
+    assert result.history[1]["loss"] < result.history[0]["loss"]
+    assert result.metrics["heldout_accuracy"] > 0.5 and result.metrics["heldout_steps"] == 40  # chance 0.25
+    assert result.checkpoint == str(out) and out.is_file()
+    assert state_hash(load_cliprt(out)) == result.rank_hashes[0]
+
+    # The same run (same name) resumes from epoch 2 at an absurd learning rate: NaN within steps.
+    bad = LearnerConfig(**{**cfg.__dict__, "epochs": 4, "lr": 1e30, "max_grad_norm": 0.0})
+    kept_path = tmp_path / "kept.pt"
+    stopped = train_cliprt(data, TEXTS, tiny_cfg(), bad, heldout=held, out_path=kept_path)
+    assert "non-finite loss at epoch 2" in stopped.stopped
+    assert stopped.metrics["epoch"] == 2 and len(stopped.history) == 2  # nothing after the last good epoch
+    kept = load_cliprt(kept_path)
+    assert state_hash(kept) == result.rank_hashes[0] == stopped.rank_hashes[0]
+    assert all(torch.isfinite(v).all() for v in kept.state_dict().values())
+
+
+def test_ray_train_two_workers_end_with_identical_weights(ray_local, ela_home: Path, tmp_path: Path):
+    cfg = LearnerConfig(
+        epochs=1, lr=1e-3, batch_size=16, num_workers=2, storage_path=str(tmp_path), name="two"
+    )
+    result = train_cliprt(colour_task(64, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
+    assert len(result.rank_hashes) == 2 and result.rank_hashes[0] == result.rank_hashes[1]
+    assert state_hash(load_cliprt(result.checkpoint)) == result.rank_hashes[0]
+    assert result.metrics["heldout_steps"] == 8  # both replicas' shares counted
+    assert result.history[0]["steps"] == 4  # 64 samples / global batch 16
+
+
+def test_a_ray_dataset_of_samples_becomes_sample_dicts(ray_local, tmp_path: Path):
+    import ray.data
+
+    images = np.random.default_rng(0).integers(0, 256, (3, 8, 8, 3), dtype=np.uint8)
+    np.savez(tmp_path / "shard-00000.npz", images=images)
+    rows = [
+        {
+            "image": f"{tmp_path}/shard-00000.npz#{i}",
+            "instruction": "x",
+            "supervision": "go left",
+            "action_id": i,
+        }
+        for i in range(3)
+    ]
+    samples = check_samples(as_samples(ray.data.from_items(rows)), "samples")
+    assert sorted(int(s["action_id"]) for s in samples) == [0, 1, 2]
+    load = ImageLoader()
+    for s in samples:
+        np.testing.assert_array_equal(load(s["image"]), images[int(s["action_id"])])
+
+
+def test_bad_backbone_fails_before_training(tmp_path: Path):
+    data = colour_task(16, 0)
+    cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path))
+    with pytest.raises(ValueError, match="not an open_clip architecture"):
+        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(name="ViT-Q-99")), cfg)
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(pretrained=str(tmp_path / "missing.pt"))), cfg)
+    other = tmp_path / "other.pt"
+    from ela.models.clip import create_clip
+
+    save_checkpoint(create_clip(ClipConfig(image_size=64))[0], ClipConfig(image_size=64), other)
+    with pytest.raises(ValueError, match="other.pt"):
+        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(image_size=SIZE, pretrained=str(other))), cfg)
