@@ -93,7 +93,7 @@ def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    tok = WordTokenizer.build([WORDS])
+    tok = WordTokenizer.build([WORDS, " ".join(f"word{i}" for i in range(600))])  # SimDial's vocabulary size
     console = Console()
     cached, naive, same = bench_cache(args, tok)
     table = Table(title=f"incremental decoding: {args.batch} sequences x {args.max_len} tokens, one process")

@@ -176,9 +176,10 @@ class GSTJob:
         from ela.models.clip import create_clip, save_checkpoint
 
         if self.cfg.clip_pretrain and not self.cfg.clip.pretrained:
-            from ela.workers.clip_pretrain import ensure_pretrained_clip
+            from ela.orchestration.pretrain_clip_cmd import PretrainConfig, ensure_pretrained_clip
 
-            return {"checkpoint": str(ensure_pretrained_clip(self.cfg.clip, log=self.say))}
+            pretrain = PretrainConfig(clip=dataclasses.replace(self.cfg.clip, device="cpu"))
+            return {"checkpoint": ensure_pretrained_clip(pretrain)}
         torch.manual_seed(self.cfg.seed)
         model, _, _ = create_clip(self.cfg.clip)
         path = save_checkpoint(model, self.cfg.clip, self.store.path("checkpoints", "clip.pt"))
