@@ -14,6 +14,10 @@ TESTS = Path(__file__).resolve().parent
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+# open_clip (through triton) and Mesa's llvmpipe each bring an LLVM; importing open_clip after MuJoCo
+# has rendered with EGL crashes the process, so every test process loads it first.
+import ela.models.clip  # noqa: E402, F401
+
 
 @pytest.fixture(autouse=True)
 def _mujoco_gl(monkeypatch: pytest.MonkeyPatch) -> None:
