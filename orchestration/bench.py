@@ -12,7 +12,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "render": ("bench_render", "MuJoCo offscreen frames per second against the default quality"),
     "gst": ("bench_gst", "GST generation: key-value cache vs recompute, dialogs/s with 1 and 2 actors"),
     "clip": ("bench_clip", "feature extraction images per second for 1 and 2 actors, batch sweep"),
-    "std": ("bench_std", "STD augmented instances per second with 1 and 2 workers; time in render, physics, IK"),
+    "std": ("bench_std", "STD augmented instances per second, 1 and 2 workers; render, physics, IK shares"),
     "policy": ("bench_policy", "CLIP-RT control steps per second: cached text embeddings vs the naive path"),
 }
 

@@ -13,8 +13,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ui": ("ui_cmd", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
     "monitor": ("monitor_cmd", "live table of the telemetry streams on the zenoh bus"),
     "bench": ("bench", "speed benchmarks: each prints its figures and the ratio to its baseline"),
-    "teleop": ("teleop_cmd", "language teleoperation at a prompt: supervisions move the arm, done saves the episode"),
-    "collect": ("collect_cmd", "scripted CLIP-RT collection over Ray (MCAP + dataset index), then the STD fleet"),
+    "teleop": ("teleop_cmd", "language teleoperation at a prompt: supervisions move the arm"),
+    "collect": ("collect_cmd", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"),
     "pretrain-clip": ("pretrain_clip_cmd", "pretrain the tiny CLIP on the sim's image-caption pairs"),
     "grasp": ("grasp_cmd", "one interactive PROGrasp episode: answer the robot's questions, it grasps"),
 }
