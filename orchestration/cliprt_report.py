@@ -1,0 +1,86 @@
+"""What the CLIP-RT ablation shows: success per task, one bar per variant (Fig. 5.26), and a table.
+
+Tasks are ordered by their average episode length (the teleoperated demonstrations' steps, shortest
+first), as in the figure; the table adds the Common and Novel averages and the control rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ela.sim.tasks import TASKS  # noqa: E402
+
+LABELS = {
+    "cliprt": "CLIP-RT",
+    "cliprt_action": "CLIP-RT-Action",
+    "cliprt_passive": "CLIP-RT-Passive",
+    "cliprt_zero": "CLIP-RT-Zero",
+    "bc": "BC",
+}
+
+
+def task_order(tasks: list[str], lengths: dict[str, float]) -> list[str]:
+    """``tasks`` sorted by average episode length (steps; a task without one by its step limit)."""
+    return sorted(tasks, key=lambda t: (lengths.get(t, float(TASKS[t].max_steps)), t))
+
+
+def success_of(metrics: dict, task: str) -> float:
+    """The success rate of ``task`` in a variant's metrics (NaN when it was not evaluated)."""
+    return float(metrics.get(f"success/{TASKS[task].family}/{task}", np.nan))
+
+
+def success_chart(results: dict[str, dict], tasks: list[str]):
+    """A matplotlib figure: success rate (%) per task (x, in the given order), one bar per variant."""
+    names = list(results)
+    width = 0.8 / max(1, len(names))
+    x = np.arange(len(tasks))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(tasks) + 2), 3.8))
+    for k, name in enumerate(names):
+        values = [100 * success_of(results[name], t) for t in tasks]
+        ax.bar(x + (k - (len(names) - 1) / 2) * width, values, width, label=LABELS.get(name, name))
+    ax.set_xticks(x, [f"{t}\n({TASKS[t].family})" for t in tasks], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8, ncol=min(5, len(names)))
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_title("CLIP-RT ablation: success per task (tasks by average episode length)")
+    fig.tight_layout()
+    return fig
+
+
+def summary_table(results: dict[str, dict], tasks: list[str]) -> str:
+    """A plain-text table: one row per variant, success (%) per task, Common, Novel, control Hz."""
+    head = ["variant", *tasks, "common", "novel", "Hz"]
+    rows = []
+    for name, m in results.items():
+        cells = [f"{100 * success_of(m, t):.0f}" for t in tasks]
+        for key in ("success/common", "success/novel"):
+            cells.append(f"{100 * m[key]:.1f}" if key in m else "-")
+        rows.append([LABELS.get(name, name), *cells, f"{m.get('control_hz', 0.0):.1f}"])
+    widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(cells: list) -> str:
+        return "  ".join(
+            str(c).rjust(w) if i else str(c).ljust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        )
+
+    return "\n".join([line(head), line(["-" * w for w in widths]), *map(line, rows)])
+
+
+def log_report(tracker, results: dict[str, dict], tasks: list[str], say: Callable[[str], None]) -> str:
+    """Log the chart (report/success.png) and the table (report/table.txt) to the tracker's current
+    run and print the table; returns the table."""
+    table = summary_table(results, tasks)
+    fig = success_chart(results, tasks)
+    tracker.log_figure(fig, "report/success.png")
+    plt.close(fig)
+    tracker.log_text(table + "\n", "report/table.txt")
+    say("success per task (%), tasks by average episode length:\n" + table)
+    return table

@@ -1,0 +1,13 @@
+# The embedded study on one laptop: all 14 tasks, scripted teleoperation + STD, a tiny CLIP pretrained
+# on the sim's image-caption pairs (ela pretrain-clip builds and caches it), 10 trials per task (§5.5).
+tasks: [point_to, pick_up, push_to, place_on, move_onto, slide_to, knock_over, flip,
+        hide_under_cup, pour_into_bowl, stamp_next_to, close_laptop, open_drawer, open_trash_can]
+image_size: 96
+model: {clip: {pretrained: ela-sim}}  # the sim-pretrained tiny CLIP (resolved to its cached file)
+collect: {episodes: 5, actors: 2}
+std: {actors: 2, std: {trajectories: 2, attempts: 2}}
+pretrain: {scripted_episodes: 4, exploratory_episodes: 4, exploratory_steps: 10}
+pretrain_learner: {epochs: 3, batch_size: 32}
+learner: {epochs: 3, batch_size: 32}
+bc: {epochs: 3, batch_size: 32}
+eval: {trials: 10, actors: 2, frame_every: 0}
