@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench", "speed benchmarks: each prints its figures and the ratio to its baseline"),
     "teleop": ("teleop_cmd", "language teleoperation at a prompt: supervisions move the arm"),
     "collect": ("collect_cmd", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"),
+    "cliprt": ("cliprt_ablation", "the CLIP-RT ablation study in this process (jobs: ray job submit)"),
     "pretrain-clip": ("pretrain_clip_cmd", "pretrain the tiny CLIP on the sim's image-caption pairs"),
     "grasp": ("grasp_cmd", "one interactive PROGrasp episode: answer the robot's questions, it grasps"),
 }
