@@ -1,0 +1,157 @@
+"""The PROGrasp evaluation: the report math on hand-made rows, the presets, and the smoke job end to
+end through `ray job submit` on the cluster that `ela cluster up` started."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from ela.orchestration.prograsp_eval import parse
+from ela.orchestration.prograsp_report import (
+    accuracy,
+    accuracy_table,
+    chosen_box,
+    predicted,
+    questions_needed,
+    split_results,
+    sweep,
+)
+from ela.platform.config import ConfigError
+
+BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[2]
+ELA = str(BIN / "ela")
+
+A, B, C = [0.0, 0.0, 10.0, 10.0], [20.0, 0.0, 30.0, 10.0], [40.0, 0.0, 50.0, 10.0]
+NEAR_A = [0.0, 0.0, 10.0, 9.0]  # IoU 0.9 with A: counts at 0.5, not at 0.9 (strictly greater)
+
+
+def _rows() -> list[dict]:
+    """Two records whose target is A. VG prefers B, A-int prefers A; after round 2 VG agrees."""
+    r1 = {"candidates": [B, A], "log_p_answer": [-5.0, -1.0], "log_p_region": [-0.1, -3.0], "random": 0}
+    r2 = {"candidates": [B, A, C], "log_p_answer": [-5.0, -1.0, -9.0], "log_p_region": [-2.0, -0.2, -3.0],
+          "random": 2}  # fmt: skip
+    one = {"id": "a", "target": A, "silent": B, "gdh": A, "rounds": [r1, r2]}
+    two = {"id": "b", "target": A, "silent": NEAR_A, "gdh": None,
+           "rounds": [{**r1, "candidates": [B, NEAR_A]}, {**r2, "candidates": [B, NEAR_A, C]}]}  # fmt: skip
+    return [one, two]
+
+
+def test_methods_read_their_choice_off_the_traced_rounds() -> None:
+    row = _rows()[0]
+    assert chosen_box(row["rounds"][0], 0.0) == B  # LiteralGrasp: VG alone
+    assert chosen_box(row["rounds"][0], 1.0) == A  # A-int-only
+    assert chosen_box(row["rounds"][0], 0.9) == A  # 0.9·-1 + 0.1·-3 = -1.2 beats 0.9·-5 + 0.1·-0.1
+    assert predicted(row, "LiteralGrasp", 1, 0.9) == B and predicted(row, "LiteralGrasp", 2, 0.9) == A
+    assert predicted(row, "Random", 2, 0.9) == C and predicted(row, "SilentGrasp", 2, 0.9) == B
+    assert predicted(row, "Upper bound", 1, 0.9) == A and predicted(_rows()[1], "GDH", 2, 0.9) is None
+
+
+def test_accuracy_efficiency_and_the_sweep() -> None:
+    rows = _rows()
+    assert accuracy(rows, "PROGrasp", 1, 0.9) == {"acc@0.5": 1.0, "acc@0.9": 0.5, "n": 2.0}
+    assert accuracy(rows, "LiteralGrasp", 1, 0.9)["acc@0.5"] == 0.0
+    assert accuracy(rows, "GDH", 2, 0.9)["n"] == 1.0  # only the record with a dialog
+    assert questions_needed(rows, "PROGrasp", 2, 0.9) == 1.0
+    assert questions_needed(rows, "LiteralGrasp", 2, 0.9) == 2.0  # right only after round 2
+    assert questions_needed(rows, "Random", 2, 0.9) == 2.0  # never right: counts T
+    results = split_results(rows, 2, 0.9)
+    assert set(results) == {
+        "Random",
+        "SilentGrasp",
+        "GDH",
+        "A-int-only",
+        "LiteralGrasp",
+        "PROGrasp",
+        "Upper bound",
+    }
+    assert "questions" in results["PROGrasp"] and "questions" not in results["SilentGrasp"]
+    s = sweep(rows, [0.0, 0.9], [1, 2])
+    assert s["acc"] == {1: [0.0, 0.5], 2: [0.5, 0.5]} and s["upper"] == {1: 0.5, 2: 0.5}
+    assert accuracy_table({"val": results}, "t").row_count == 7
+
+
+def test_presets_load_and_bad_keys_are_named() -> None:
+    smoke = parse(["preset=smoke"])
+    assert smoke.sizes.train == 24 and smoke.eval.rounds == 3 and smoke.preset == "smoke"
+    paper = parse(["preset=paper", "lam=0.8"])
+    assert paper.sizes.as_splits() == {"train": 400, "val": 100, "test-seen": 100, "test-unseen": 100,
+                                       "test-cluttered": 100} and paper.lam == 0.8  # fmt: skip
+    assert math.isclose(parse([]).lam, 0.9)
+    with pytest.raises(ConfigError, match="no_such_key"):
+        parse(["preset=smoke", "eval.no_such_key=1"])
+
+
+def _env(home: Path, tmp_path: Path) -> dict[str, str]:
+    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    env["MUJOCO_GL"] = "egl"
+    for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
+        env.pop(key, None)
+    return env
+
+
+def _run(cmd: list[str], env: dict, timeout: float = 900) -> str:
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, f"{cmd} exited {proc.returncode}:\n{out[-5000:]}"
+    return out
+
+
+@pytest.mark.slow
+def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
+    home = tmp_path / "home"
+    env = _env(home, tmp_path)
+    _run([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env)
+    try:
+        address = _run([ELA, "cluster", "address"], env).strip()
+        runtime_env = _run([ELA, "cluster", "runtime-env"], env).strip()
+        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
+                  "--runtime-env-json", runtime_env, "--", "python", "orchestration/prograsp_eval.py",
+                  "preset=smoke"]  # fmt: skip
+        log = _run(submit, env)
+    finally:
+        _run([ELA, "cluster", "down"], env)
+    assert "Table 4.1" in log and "PROGrasp" in log and "Communicative efficiency" in log
+    client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
+    runs = client.search_runs([client.get_experiment_by_name("prograsp").experiment_id], max_results=500)
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    pid = parents[0].info.run_id
+
+    def children(run_id: str) -> dict:
+        return {r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == run_id}
+
+    stages = children(pid)
+    splits = ("val", "test-seen", "test-unseen", "test-cluttered")
+    assert {"data", "clip", "features", "train", "evaluate", "sweep", *(f"eval-{s}" for s in splits)} <= set(
+        stages
+    )
+    assert set(children(stages["train"].info.run_id)) == {"vg", "qgen", "aint"}
+    val = children(stages["eval-val"].info.run_id)
+    assert {"PROGrasp", "LiteralGrasp", "A-int-only", "SilentGrasp", "Random", "GDH", "Upper bound"} == set(
+        val
+    )
+    test = children(stages["eval-test-seen"].info.run_id)
+    assert "GDH" not in test and "PROGrasp" in test  # test splits have no ground-truth dialogs
+    for method, run in val.items():
+        m = run.data.metrics
+        assert 0.0 <= m["acc_at_0.9"] <= m["acc_at_0.5"] <= 1.0 and m["n"] == 6
+        if method in ("PROGrasp", "LiteralGrasp", "A-int-only", "Random"):
+            assert 1.0 <= m["questions"] <= 3.0
+    # the upper bound is at least every method that picks from the accumulated candidates
+    for method in ("PROGrasp", "LiteralGrasp", "A-int-only", "Random"):
+        assert val[method].data.metrics["acc_at_0.5"] <= val["Upper bound"].data.metrics["acc_at_0.5"]
+    sweep_metrics = stages["sweep"].data.metrics
+    assert {"acc_at_0.9_T1", "acc_at_0.9_T3", "upper_bound_T1", "upper_bound_T3"} <= set(sweep_metrics)
+    assert sweep_metrics["upper_bound_T1"] <= sweep_metrics["upper_bound_T3"]  # R only grows
+    artifacts = {a.path for a in client.list_artifacts(pid, "report")}
+    assert "report/tables.txt" in artifacts
+    sweep_art = {a.path for a in client.list_artifacts(stages["sweep"].info.run_id, "report")}
+    assert "report/fig4_5_sweep.png" in sweep_art

@@ -1,0 +1,146 @@
+"""PROGrasp's features, module training and the evaluator on a tiny IM-Dial-sim with real rendering."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ela.models.clip import ClipConfig, create_clip, save_checkpoint
+from ela.models.dialog import DialogModel
+from ela.models.metrics import iou
+from ela.models.prograsp_modules import GroundingScorer
+from ela.models.text import WordTokenizer
+from ela.platform.imdial import read_split
+from ela.platform.store import RunStore
+from ela.sim.imdial_sim import generate_imdial_sim, read_scenes
+from ela.sim.sim_user import answer_kind
+from ela.workers.prograsp_eval_actors import EvalConfig, PrograspEvaluator
+from ela.workers.prograsp_train import (
+    ModuleTrainConfig,
+    counterfactual_rounds,
+    dialog_examples,
+    dialog_texts,
+    encode_split,
+    load_features,
+    match_box,
+    train_module,
+)
+
+TINY = ModuleTrainConfig(vg_epochs=3, dialog_epochs=2, d_model=32, n_heads=2, enc_layers=1, dec_layers=1)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> dict:
+    """IM-Dial-sim (train 8, val 3), a random tiny CLIP, both splits' features, the three modules."""
+    root = tmp_path_factory.mktemp("prograsp")
+    torch.set_num_threads(1)
+    paths = generate_imdial_sim(root / "imdial", {"train": 8, "val": 3}, seed=3)
+    torch.manual_seed(0)
+    model, _, _ = create_clip(ClipConfig())
+    clip = str(save_checkpoint(model, ClipConfig(), root / "clip.pt"))
+    feats = {s: root / f"{s}.pt" for s in paths}
+    stats = {s: encode_split(paths[s], clip, feats[s]) for s in paths}
+    ckpts, metrics = {}, {}
+    for module in ("vg", "qgen", "aint"):
+        ckpts[module] = str(root / f"{module}.pt")
+        metrics[module] = train_module(
+            module, TINY, str(paths["train"]), str(feats["train"]), clip, ckpts[module]
+        )
+    return {"root": root, "paths": paths, "clip": clip, "feats": feats, "stats": stats, "ckpts": ckpts,
+            "metrics": metrics}  # fmt: skip
+
+
+def test_features_hold_every_object_box_as_a_proposal(data) -> None:
+    _, records = read_split(data["paths"]["val"])
+    scenes = read_scenes(data["paths"]["val"])
+    feats = load_features(data["feats"]["val"])
+    assert data["stats"]["val"]["records"] == 3 and set(feats) == {r.id for r in records}
+    for r in records:
+        f = feats[r.id]
+        n = len([o for o in scenes[r.id]["graph"]["objects"] if o.get("box")])
+        assert (
+            f["boxes"].shape == (n, 4) and f["crops"].shape == (n, 128) and f["patches"].shape == (n, 16, 128)
+        )
+        assert f["image"].shape == (128,) and f["geometry"].shape == (n, 8) and f["colour"].shape == (n, 30)
+        assert np.allclose(np.linalg.norm(f["crops"].numpy(), axis=1), 1.0, atol=1e-4)  # CLIP global tokens
+        # the target and every candidate are proposals (IoU 1 with one of them)
+        for box in [r.target, *r.candidates]:
+            assert float(iou(f["boxes"][match_box(f, box)].numpy(), np.asarray(box))) == pytest.approx(1.0)
+        target_obj = scenes[r.id]["target_id"]
+        assert int(f["object_ids"][match_box(f, r.target)]) == target_obj
+
+
+def test_examples_follow_eqs_4_3_and_4_4(data) -> None:
+    _, records = read_split(data["paths"]["train"])
+    feats = load_features(data["feats"]["train"])
+    tok = WordTokenizer.build(dialog_texts(records))
+    n_rounds = sum(len(r.rounds) for r in records)
+    qgen = dialog_examples("qgen", records, feats, tok)
+    aint = dialog_examples("aint", records, feats, tok)
+    assert len(qgen) == len(aint) == n_rounds > 0
+    first = next(r for r in records if r.rounds)
+    rid, k, context, target = next(e for e in qgen if e[0] == first.id)
+    assert k == match_box(feats[rid], first.rounds[0].region)  # Q-gen asks about r_n^q
+    assert tok.decode(context) == tok.decode(tok.encode(first.instruction))  # D≤0 = ℓ
+    assert tok.decode(target[1:]) == tok.decode(tok.encode(first.rounds[0].question))
+    rid, k, context, target = next(e for e in aint if e[0] == first.id)
+    assert k == match_box(feats[rid], first.target)  # A-int reads the target r*
+    assert tok.decode(target[1:]) == tok.decode(tok.encode(first.rounds[0].answer))
+    extra = counterfactual_rounds(records, feats, read_scenes(data["paths"]["train"]), seed=0)
+    n_other = sum(len(r.rounds) * (len(r.candidates) - 1) for r in records)
+    assert len(extra) == n_other > 0
+    rid, k, question, answer = extra[0]
+    record = next(r for r in records if r.id == rid)
+    assert k != match_box(feats[rid], record.target) and question in [q.question for q in record.rounds]
+    # a question about the counterfactual target itself is answered yes; one about another object, no
+    for rid, k, question, answer in extra:
+        record = next(r for r in records if r.id == rid)
+        qa = next(q for q in record.rounds if q.question == question)
+        if qa.region is not None and match_box(feats[rid], qa.region) == k and answer_kind(answer) != "which":
+            assert answer_kind(answer) == "yes"
+    assert len(dialog_examples("aint", records, feats, tok, extra)) == n_rounds + n_other
+
+
+def test_trained_checkpoints_rebuild_their_modules(data) -> None:
+    for module in ("vg", "qgen", "aint"):
+        m = data["metrics"][module]
+        assert m["examples"] > 0 and np.isfinite(m["final_loss"]) and m["vocab"] > 6
+    vg, tok, _ = GroundingScorer.from_checkpoint(data["ckpts"]["vg"])
+    assert vg.cfg.feature_dim == 128 and len(tok) == data["metrics"]["vg"]["vocab"]
+    qgen, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["qgen"])
+    assert ckpt["role"] == "qgen" and qgen.cfg.region_dim == 128
+    with pytest.raises(ValueError, match="not one of"):
+        train_module("og", TINY, "x", "y", "z", "w")
+
+
+def test_the_evaluator_traces_algorithm_1_and_skips_a_done_shard(data, tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("ELA_HOME", str(tmp_path))
+    store = RunStore("prograsp0test")
+    c = data["ckpts"]
+    ev = PrograspEvaluator(store, data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(rounds=3))
+    _, records = read_split(data["paths"]["val"])
+    ids = [r.id for r in records]
+    out = ev.evaluate_shard("val", 0, str(data["paths"]["val"]), str(data["feats"]["val"]), ids)
+    assert out["records"] == 3
+    rows = store.read_jsonl("eval/val", 0)
+    assert [r["id"] for r in rows] == ids
+    for row, record in zip(rows, records, strict=True):
+        assert len(row["rounds"]) == 3 and row["gdh"] is not None  # val has dialogs
+        sizes = [len(rnd["candidates"]) for rnd in row["rounds"]]
+        assert sizes == sorted(sizes) and sizes[0] >= 1  # R only grows
+        for rnd in row["rounds"]:
+            n = len(rnd["candidates"])
+            assert len(rnd["log_p_answer"]) == len(rnd["log_p_region"]) == n and 0 <= rnd["random"] < n
+            assert all(v <= 0 for v in rnd["log_p_region"]) and rnd["question"] and rnd["answer"]
+        assert row["target"] == list(record.target)
+    # the same seed gives the same dialogs; a finished shard is not redone
+    again = ev.evaluate_record(records[0], read_scenes(data["paths"]["val"])[ids[0]],
+                               load_features(data["feats"]["val"])[ids[0]])  # fmt: skip
+    assert again == rows[0]
+    assert (
+        ev.evaluate_shard("val", 0, str(data["paths"]["val"]), str(data["feats"]["val"]), ids)["records"] == 0
+    )
+    assert Path(store.shard_path("eval/val", 0)).exists()

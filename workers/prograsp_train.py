@@ -1,0 +1,350 @@
+"""Training PROGrasp's VG, Q-gen and A-int on IM-Dial(-sim) (§4.3, eqs. 4.2-4.4), and the CLIP
+features they read.
+
+:func:`encode_split` turns a split into one features file: for each record the region proposals
+(the class-agnostic boxes of every object in the scene graph: the sim has no object detector), the
+CLIP global token of the image and of each proposal's crop, and the crop's pooled patch tokens.
+:func:`train_module` trains one module from the train split and its features and writes a
+self-describing checkpoint. ``train_module_task`` is its Ray task.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import ray
+import torch
+
+from ela.models.clip import encode_images, encode_texts, load_clip
+from ela.models.dialog import DialogModel, DialogModelConfig
+from ela.models.metrics import iou
+from ela.models.prograsp_modules import (
+    COLOUR,
+    GEOMETRY,
+    GroundingConfig,
+    GroundingScorer,
+    box_geometry,
+    colour_descriptor,
+    crop_boxes,
+    dialog_ids,
+    dialog_loss,
+    grounding_loss,
+    pad,
+    pool_patches,
+    region_tokens,
+    target_ids,
+    turn_ids,
+)
+from ela.models.text import WordTokenizer
+from ela.platform.imdial import IMDialRecord, read_split
+
+MODULES = ("vg", "qgen", "aint")
+
+
+@dataclass
+class ModuleTrainConfig:
+    """How the three modules train; laptop defaults (minutes on two cores)."""
+
+    vg_epochs: int = 30  # passes over the (record, dialog prefix) pairs of eq. 4.2
+    vg_hidden: int = 128  # width of VG's scorer
+    dialog_epochs: int = 12  # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
+    counterfactual: bool = True  # A-int also learns how the sim user answers q_n when r* is another candidate
+    d_model: int = 96  # hidden size of Q-gen's and A-int's encoder-decoder
+    n_heads: int = 4  # attention heads
+    enc_layers: int = 2  # encoder blocks
+    dec_layers: int = 1  # decoder blocks
+    batch_size: int = 32  # examples per step
+    lr: float = 2e-3  # AdamW learning rate
+    weight_decay: float = 0.01  # AdamW weight decay
+    seed: int = 0  # initialization and batch order
+    threads: int = 1  # torch threads in the training process
+
+
+@dataclass
+class FeatureConfig:
+    """How proposals are cut and encoded."""
+
+    patch_side: int = 4  # crop patch tokens pooled to a side x side grid for Q-gen and A-int
+    crop_margin: float = 0.1  # crops grow by this fraction of the box side on each side
+    batch: int = 64  # crops per CLIP forward pass
+
+
+def _load_image(split_path: Path, record: IMDialRecord) -> np.ndarray:
+    from PIL import Image
+
+    path = split_path.parent / record.image
+    if not path.is_file():
+        raise FileNotFoundError(f"{split_path}: record {record.id!r} names image {record.image!r}, missing")
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+def proposals_of(meta: dict) -> tuple[list[tuple], list[int]]:
+    """(boxes in pixels, object ids) of every object with a box in a scene's graph."""
+    objs = [o for o in meta["graph"]["objects"] if o.get("box")]
+    return [tuple(float(v) for v in o["box"]) for o in objs], [int(o["id"]) for o in objs]
+
+
+def proposal_features(
+    clip_model, image: np.ndarray, boxes: list[tuple], cfg: FeatureConfig | None = None
+) -> dict:
+    """The features of one image's proposals that the modules read: {"boxes" [N, 4] px, "image" [D],
+    "crops" [N, D], "patches" [N, side², D], "geometry" [N, 8], "colour" [N, 30]} (float32 tensors)
+    from ``image`` [H, W, 3] uint8 and its proposal ``boxes`` (pixels). The online episode calls it
+    for a freshly rendered image."""
+    from PIL import Image
+
+    from ela.models.clip import image_size_of
+
+    cfg = cfg or FeatureConfig()
+    side = image_size_of(clip_model)
+    crops = [np.asarray(Image.fromarray(c).resize((side, side), Image.BILINEAR))
+             for c in crop_boxes(image, boxes, cfg.crop_margin)]  # fmt: skip
+    glob, patches = [], []
+    for i in range(0, len(crops), cfg.batch):
+        enc = encode_images(clip_model, np.stack(crops[i : i + cfg.batch]), patches=True)
+        glob.append(enc["global"])
+        patches.append(pool_patches(enc["patch"], cfg.patch_side))
+    return {
+        "boxes": torch.tensor(boxes, dtype=torch.float32),
+        "image": torch.from_numpy(encode_images(clip_model, image[None])["global"][0]),
+        "crops": torch.from_numpy(np.concatenate(glob)),
+        "patches": torch.from_numpy(np.concatenate(patches)),
+        "geometry": torch.from_numpy(box_geometry(boxes, image.shape[1])),
+        "colour": torch.from_numpy(np.stack([colour_descriptor(image, b) for b in boxes])),
+    }
+
+
+def encode_split(split_path: str | Path, clip_path: str, out_path: str | Path,
+                 cfg: FeatureConfig | None = None) -> dict:  # fmt: skip
+    """Write the features file of one split (see the module docstring); returns {"records", "crops"}.
+
+    The file maps record id → {"boxes" [N, 4] px, "object_ids" [N], "image" [D], "crops" [N, D],
+    "patches" [N, side², D], "geometry" [N, 8], "colour" [N, 30]} (float32 tensors), written to a
+    temporary name first.
+    """
+    from ela.sim.imdial_sim import read_scenes
+
+    cfg = cfg or FeatureConfig()
+    split_path, out_path = Path(split_path), Path(out_path)
+    _, records = read_split(split_path)
+    scenes = read_scenes(split_path)
+    model, _, _, _ = load_clip(clip_path)
+    out, n_crops = {}, 0
+    for record in records:
+        boxes, ids = proposals_of(scenes[record.id])
+        out[record.id] = proposal_features(model, _load_image(split_path, record), boxes, cfg)
+        out[record.id]["object_ids"] = torch.tensor(ids, dtype=torch.long)
+        n_crops += len(boxes)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    torch.save(out, tmp)
+    tmp.replace(out_path)
+    return {"records": len(out), "crops": n_crops}
+
+
+def load_features(path: str | Path) -> dict[str, dict[str, torch.Tensor]]:
+    """A features file of :func:`encode_split`, loaded with ``weights_only=True``."""
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def match_box(feat: dict, box) -> int:
+    """The index of the proposal that overlaps ``box`` most (labels and proposals share boxes)."""
+    return int(np.argmax(np.asarray(iou(feat["boxes"].numpy(), np.asarray(box, dtype=np.float64)))))
+
+
+def colour_of(feat: dict) -> torch.Tensor:
+    """``feat["colour"]`` [N, 30]; zeros with a warning for features built before the colour
+    descriptor existed (build them with :func:`proposal_features` to keep colour grounding)."""
+    if "colour" in feat:
+        return feat["colour"]
+    warnings.warn("proposal features without 'colour': using zeros; build them with proposal_features()",
+                  stacklevel=2)  # fmt: skip
+    return torch.zeros(feat["boxes"].shape[0], COLOUR)
+
+
+def proposal_tokens(feat: dict, index: int) -> torch.Tensor:
+    """The ``[4 + P, D]`` DialogModel regions of proposal ``index`` (see region_tokens)."""
+    parts = (feat["image"], feat["crops"][index], feat["geometry"][index], colour_of(feat)[index],
+             feat["patches"][index])  # fmt: skip
+    return torch.from_numpy(region_tokens(*(p.numpy() for p in parts)))
+
+
+def dialog_texts(records: list[IMDialRecord]) -> list[str]:
+    return [
+        t for r in records for t in [r.instruction, *(x for q in r.rounds for x in (q.question, q.answer))]
+    ]
+
+
+def clip_dialog_embedding(clip_model, clip_tokenizer, utterances: list[str]) -> np.ndarray:
+    """VG's CLIP text embedding of a dialog: the mean of its utterances' embeddings ``[D]`` (one
+    utterance fits CLIP's short context where the whole dialog would not)."""
+    return encode_texts(clip_model, clip_tokenizer, list(utterances)).mean(axis=0)
+
+
+# ------------------------------------------------------------------------------------- training
+
+
+def _batches(n: int, size: int, rng: random.Random):
+    order = list(range(n))
+    rng.shuffle(order)
+    for i in range(0, n, size):
+        yield order[i : i + size]
+
+
+def _optimizer(model: torch.nn.Module, cfg: ModuleTrainConfig) -> torch.optim.Optimizer:
+    return torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) -> tuple[dict, dict]:
+    """Eq. 4.2 over every (record, dialog prefix D≤n, R_n); returns (checkpoint, metrics)."""
+    clip_model, _, clip_tok, _ = load_clip(clip_path)
+    examples = []  # (record id, words, turns, clip text [D], target indices)
+    for r in records:
+        feat = feats[r.id]
+        dialog = [r.instruction]
+        labels = r.region_labels or [r.candidates]
+        for n, boxes in enumerate(labels):
+            if n:
+                dialog += [r.rounds[n - 1].question, r.rounds[n - 1].answer]
+            words, turns = turn_ids(tokenizer, dialog)
+            text = clip_dialog_embedding(clip_model, clip_tok, dialog)
+            examples.append((r.id, words, turns, text, sorted({match_box(feat, b) for b in boxes})))
+    dim = next(iter(feats.values()))["crops"].shape[1]
+    model = GroundingScorer(GroundingConfig(dim, len(tokenizer), cfg.vg_hidden))
+    opt, rng, losses = _optimizer(model, cfg), random.Random(cfg.seed), []
+    for _ in range(cfg.vg_epochs):
+        model.train()
+        for idx in _batches(len(examples), cfg.batch_size, rng):
+            batch = [examples[i] for i in idx]
+            logits, mask, targets = _vg_batch(model, batch, feats)
+            loss = grounding_loss(logits, mask, targets)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+    model.eval()
+    return model.checkpoint(tokenizer), {
+        "examples": len(examples),
+        "final_loss": float(np.mean(losses[-10:])),
+    }
+
+
+def _vg_batch(model: GroundingScorer, batch: list, feats: dict):
+    n = max(feats[b[0]]["crops"].shape[0] for b in batch)
+    d = next(iter(feats.values()))["crops"].shape[1]
+    crops, geo = torch.zeros(len(batch), n, d), torch.zeros(len(batch), n, GEOMETRY)
+    colour = torch.zeros(len(batch), n, COLOUR)
+    mask = torch.zeros(len(batch), n, dtype=torch.bool)
+    targets = torch.zeros(len(batch), n)
+    for i, (rid, _, _, _, want) in enumerate(batch):
+        k = feats[rid]["crops"].shape[0]
+        crops[i, :k], geo[i, :k], mask[i, :k] = feats[rid]["crops"], feats[rid]["geometry"], True
+        colour[i, :k] = feats[rid]["colour"]
+        targets[i, want] = 1.0
+    text = torch.from_numpy(np.stack([b[3] for b in batch]))
+    logits = model(crops, geo, colour, text, pad([b[1] for b in batch]), pad([b[2] for b in batch]))
+    return logits, mask, targets
+
+
+def counterfactual_rounds(records, feats, scenes: dict, seed: int = 0) -> list[tuple[str, int, str, str]]:
+    """(record id, proposal index r, q_n, a) for every train round and every candidate r other than
+    the target: a the simulated user's answer to q_n had it wanted r (eq. 4.4 with r as r*).
+
+    IM-Dial's A-int only ever sees r* beside a yes-or-no that depends on r*; in the sim the same
+    question can be answered by a user who wants another candidate, which teaches A-int the contrast
+    that pragmatic inference relies on (how the answer changes with r)."""
+    from ela.sim.sim_user import SimUser
+
+    out = []
+    for r in records:
+        feat, graph = feats[r.id], scenes[r.id]["graph"]
+        target = match_box(feat, r.target)
+        others = sorted({match_box(feat, c) for c in r.candidates} - {target})
+        for n, qa in enumerate(r.rounds):
+            for k in others:
+                obj = int(feat["object_ids"][k])
+                user = SimUser(obj, graph, random.Random(f"{seed}:{r.id}:{n}:{obj}"))
+                out.append((r.id, k, qa.question, user.answer(qa.question)))
+    return out
+
+
+def dialog_examples(role: str, records, feats, tokenizer, extra: list | None = None) -> list[tuple]:
+    """(record id, proposal index, context ids, target ids) of eq. 4.3 (``qgen``: the history and
+    the asked region r_n^q → q_n) or eq. 4.4 (``aint``: the target r* and q_n → a_n, plus the
+    ``extra`` (record id, r, q, a) rounds of :func:`counterfactual_rounds`)."""
+    out = [(rid, k, dialog_ids(tokenizer, [q]), target_ids(tokenizer, a)) for rid, k, q, a in extra or ()]
+    for r in records:
+        feat, history = feats[r.id], [r.instruction]
+        for qa in r.rounds:
+            if role == "qgen" and qa.region is not None:
+                out.append((r.id, match_box(feat, qa.region), dialog_ids(tokenizer, history),
+                            target_ids(tokenizer, qa.question)))  # fmt: skip
+            elif role == "aint":
+                out.append((r.id, match_box(feat, r.target), dialog_ids(tokenizer, [qa.question]),
+                            target_ids(tokenizer, qa.answer)))  # fmt: skip
+            history += [qa.question, qa.answer]
+    return out
+
+
+def train_dialog(
+    cfg: ModuleTrainConfig, role: str, records, feats, tokenizer, extra=None
+) -> tuple[dict, dict]:
+    """Q-gen (eq. 4.3) or A-int (eq. 4.4) on the train rounds; returns (checkpoint, metrics)."""
+    examples = dialog_examples(role, records, feats, tokenizer, extra)
+    if not examples:
+        raise ValueError(f"train {role}: the train split has no question/answer rounds to learn from")
+    tokens = {(rid, k): proposal_tokens(feats[rid], k) for rid, k, _, _ in examples}
+    dim = next(iter(tokens.values())).shape[-1]
+    mcfg = DialogModelConfig(len(tokenizer), dim, cfg.d_model, cfg.n_heads, cfg.enc_layers, cfg.dec_layers)
+    model = DialogModel(mcfg)
+    opt, rng, losses = _optimizer(model, cfg), random.Random(cfg.seed), []
+    for _ in range(cfg.dialog_epochs):
+        model.train()
+        for idx in _batches(len(examples), cfg.batch_size, rng):
+            batch = [examples[i] for i in idx]
+            regions = torch.stack([tokens[(b[0], b[1])] for b in batch])
+            loss = dialog_loss(model, regions, [b[2] for b in batch], [b[3] for b in batch])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+    model.eval()
+    metrics = {"examples": len(examples), "final_loss": float(np.mean(losses[-10:]))}
+    return model.checkpoint(tokenizer, role=role), metrics
+
+
+def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features: str, clip_path: str,
+                 out_path: str) -> dict:  # fmt: skip
+    """Train ``module`` (vg, qgen or aint) on ``train_split`` with its ``features`` file and write the
+    checkpoint to ``out_path`` (temporary name, then rename); returns its metrics and seconds."""
+    if module not in MODULES:
+        raise ValueError(f"train_module: module {module!r} is not one of {MODULES}")
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    start = time.perf_counter()
+    _, records = read_split(train_split)
+    feats = load_features(features)
+    extra = None
+    if module == "aint" and cfg.counterfactual:
+        from ela.sim.imdial_sim import read_scenes
+
+        extra = counterfactual_rounds(records, feats, read_scenes(train_split), cfg.seed)
+    tokenizer = WordTokenizer.build(dialog_texts(records) + [a for *_, a in extra or ()])
+    if module == "vg":
+        ckpt, metrics = train_vg(cfg, records, feats, tokenizer, clip_path)
+    else:
+        ckpt, metrics = train_dialog(cfg, module, records, feats, tokenizer, extra)
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(ckpt, out.with_name(out.name + ".tmp"))
+    out.with_name(out.name + ".tmp").replace(out)
+    return {**metrics, "vocab": len(tokenizer), "seconds": time.perf_counter() - start}
+
+
+train_module_task = ray.remote(num_cpus=1, max_retries=1)(train_module)
+encode_split_task = ray.remote(num_cpus=1, max_retries=1)(encode_split)
