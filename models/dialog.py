@@ -8,13 +8,13 @@ token) from the backbone; text is word ids from :class:`ela.models.text.WordToke
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ela.models.text import WordTokenizer
+from ela.models.checkpoint import VocabCheckpoint
 
 
 @dataclass
@@ -88,7 +88,9 @@ class Memory:
                       self.mask.repeat_interleave(n, 0))  # fmt: skip
 
 
-class DialogModel(nn.Module):
+class DialogModel(nn.Module, VocabCheckpoint):
+    config_cls = DialogModelConfig
+
     def __init__(self, cfg: DialogModelConfig):
         super().__init__()
         self.cfg = cfg
@@ -154,25 +156,6 @@ class DialogModel(nn.Module):
         logp = self.token_logprobs(self.encode(regions, context), target)
         n = (target[:, 1:] != 0).sum(-1).clamp(min=1)
         return torch.exp(-logp.sum(-1) / n)
-
-    def checkpoint(self, tokenizer: WordTokenizer, **extra) -> dict:
-        """A self-describing checkpoint: weights, the config that built them and the vocabulary."""
-        return {
-            "config": asdict(self.cfg),
-            "vocab": tokenizer.vocab,
-            "state_dict": self.state_dict(),
-            **extra,
-        }
-
-    @classmethod
-    def from_checkpoint(cls, path) -> tuple[DialogModel, WordTokenizer, dict]:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        for key in ("config", "vocab", "state_dict"):
-            if key not in ckpt:
-                raise ValueError(f"{path}: not a dialog model checkpoint (missing {key!r})")
-        model = cls(DialogModelConfig(**ckpt["config"]))
-        model.load_state_dict(ckpt["state_dict"])
-        return model.eval(), WordTokenizer(ckpt["vocab"]), ckpt
 
 
 def n_params(model: nn.Module) -> int:

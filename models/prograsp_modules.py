@@ -24,13 +24,14 @@ Nothing here knows the sim: records arrive as arrays and strings.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ela.models.checkpoint import VocabCheckpoint
 from ela.models.dialog import DialogModel
 from ela.models.text import WordTokenizer
 
@@ -136,7 +137,9 @@ class GroundingConfig:
     dropout: float = 0.1  # dropout in the scorer
 
 
-class GroundingScorer(nn.Module):
+class GroundingScorer(nn.Module, VocabCheckpoint):
+    config_cls = GroundingConfig
+
     """VG's scorer: one logit per proposal from its crop feature and geometry, and the dialog."""
 
     def __init__(self, cfg: GroundingConfig):
@@ -168,24 +171,6 @@ class GroundingScorer(nn.Module):
         t = self.encode_dialog(clip_text, words, turns)[:, None].expand(-1, crops.shape[1], -1)
         r = self.region(torch.cat([crops, geometry, colour], dim=-1))
         return self.score(torch.cat([r, t, r * t], dim=-1)).squeeze(-1)
-
-    def checkpoint(self, tokenizer: WordTokenizer, **extra) -> dict:
-        return {
-            "config": asdict(self.cfg),
-            "vocab": tokenizer.vocab,
-            "state_dict": self.state_dict(),
-            **extra,
-        }
-
-    @classmethod
-    def from_checkpoint(cls, path) -> tuple[GroundingScorer, WordTokenizer, dict]:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        for key in ("config", "vocab", "state_dict"):
-            if key not in ckpt:
-                raise ValueError(f"{path}: not a grounding checkpoint (missing {key!r})")
-        model = cls(GroundingConfig(**ckpt["config"]))
-        model.load_state_dict(ckpt["state_dict"])
-        return model.eval(), WordTokenizer(ckpt["vocab"]), ckpt
 
 
 def turn_ids(tokenizer: WordTokenizer, utterances: Sequence[str]) -> tuple[list[int], list[int]]:
