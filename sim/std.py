@@ -8,6 +8,10 @@ recovery phase, within the last K = 3 steps before a waypoint, deviates with a r
 recovers with its reversal; only the recovery action (and the image at the deviated state) is recorded.
 ``plan_trajectory`` gives one such plan as vocabulary ids; ``augment_demonstration`` runs plans in the env.
 
+Only free motion is diversified. Rotations about different axes keep the demonstration's order (they do
+not commute), and a task's ``StdConstraints`` marks what else is not free: the straight run into a
+contact (a handle, a lid's tab), the run to a travel height, a pull while holding an articulated part.
+
 States are numbered as in an episode: state 0 is the start, state t the state after step t (t = 1..T).
 """
 
@@ -87,6 +91,91 @@ def split_segments(waypoints: Sequence[int], start: int = 0) -> list[tuple[int, 
     return segments
 
 
+@dataclass(frozen=True)
+class StdConstraints:
+    """Where a task's motion is not free (§5.3.3 diversifies the free motion between waypoints only).
+
+    A task states these (``Task.std``); the default adds nothing to the paper's waypoints.
+    """
+
+    # The demonstration's last straight run into each waypoint (the steps before it that all move one
+    # axis one way, e.g. forward into a drawer handle) starts at a waypoint of its own, the pre-contact
+    # state: free motion reaches it by any path, the run itself stays on its axis.
+    approach_waypoints: bool = False
+    # The demonstration's first straight run out of each waypoint (after its gripper change, if any; e.g.
+    # down to the height the arm travels at) ends at a waypoint of its own.
+    departure_waypoints: bool = False
+    # Segments moved with the gripper closed on an articulated part (pulling a handle) replay the
+    # demonstration's steps in order, without splits or deviations: a detour there tears the grasp.
+    hold_replays: bool = False
+
+
+def _run_length(d: np.ndarray, steps: range) -> int:
+    """How many of ``steps`` (indices into ``d``, in the order given) in a row move exactly one axis,
+    the same axis in the same direction."""
+    direction, n = None, 0
+    for t in steps:
+        moved = np.flatnonzero(d[t])
+        step = (int(moved[0]), float(np.sign(d[t, moved[0]]))) if len(moved) == 1 else None
+        if step is None or direction not in (None, step):
+            break
+        direction, n = step, n + 1
+    return n
+
+
+def approach_starts(
+    deltas: ArrayLike, gripper: ArrayLike, initial_gripper: float = INITIAL_GRIPPER
+) -> list[int]:
+    """The states where the last straight run into each waypoint begins (see ``StdConstraints``).
+
+    deltas [T, 6] and gripper [T] as in ``find_waypoints``. A run is the longest block of steps just
+    before a waypoint that each move exactly one axis, the same axis in the same direction; a run that
+    makes up its whole segment adds nothing.
+    """
+    d = np.asarray(deltas, dtype=float)
+    starts = []
+    for a, w in split_segments(find_waypoints(d, gripper, initial_gripper)):
+        start = w - _run_length(d, range(w - 1, a - 1, -1))
+        if a < start < w:
+            starts.append(start)
+    return starts
+
+
+def departure_ends(
+    deltas: ArrayLike, gripper: ArrayLike, initial_gripper: float = INITIAL_GRIPPER
+) -> list[int]:
+    """The states where the first straight run out of each waypoint ends (see ``StdConstraints``).
+
+    deltas [T, 6] and gripper [T] as in ``find_waypoints``. The run starts after the segment's gripper
+    change, if any; a run that makes up the rest of its segment adds nothing.
+    """
+    d, g = np.asarray(deltas, dtype=float), np.asarray(gripper, dtype=float)
+    waypoints = find_waypoints(d, g, initial_gripper)
+    ends = []
+    for a, w in split_segments(waypoints):
+        before = initial_gripper if a == 0 else g[a - 1]
+        first = a + 1 if g[a] != before and not d[a].any() else a  # step a + 1 only turns the gripper
+        end = first + _run_length(d, range(first, w))
+        if first < end < w:
+            ends.append(end)
+    return ends
+
+
+def constrained_waypoints(
+    deltas: ArrayLike,
+    gripper: ArrayLike,
+    constraints: StdConstraints,
+    initial_gripper: float = INITIAL_GRIPPER,
+) -> list[int]:
+    """``find_waypoints`` plus the waypoints that ``constraints`` adds (sorted state indices)."""
+    waypoints = set(find_waypoints(deltas, gripper, initial_gripper))
+    if constraints.approach_waypoints:
+        waypoints |= set(approach_starts(deltas, gripper, initial_gripper))
+    if constraints.departure_waypoints:
+        waypoints |= set(departure_ends(deltas, gripper, initial_gripper))
+    return sorted(waypoints)
+
+
 def arrays_from_actions(
     action_ids: Sequence[int], vocab: Vocabulary | None = None, initial_gripper: float = INITIAL_GRIPPER
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -158,19 +247,25 @@ def decompose(
     """
     ids = []
     for axis, amount in enumerate(total):
-        steps = POSITION_STEPS_M if axis < 3 else ROTATION_STEPS_DEG
-        sign, remaining = (1.0 if amount > 0 else -1.0), abs(float(amount))
-        pieces = []
-        while remaining >= steps[0] / 2:
-            step = max((s for s in steps if s <= remaining + 1e-9), default=steps[0])
-            pieces.append(step)
-            remaining -= step
-        for step in pieces:
+        sign = 1.0 if amount > 0 else -1.0
+        for step in _greedy_steps(axis, amount):
             cut = _SPLITS.get(step) if rng.random() < split_prob else None
             for piece in cut or (step,):
                 ids.append(vocab.find(AXES[axis], sign * piece).id)
     rng.shuffle(ids)
     return ids
+
+
+def _greedy_steps(axis: int, amount: float) -> list[float]:
+    """``abs(amount)`` (m for axes 0-2, deg for 3-5) cut greedily into the vocabulary's steps, largest
+    first; a remainder under half the smallest step is dropped."""
+    steps = POSITION_STEPS_M if axis < 3 else ROTATION_STEPS_DEG
+    remaining, pieces = abs(float(amount)), []
+    while remaining >= steps[0] / 2:
+        step = max((s for s in steps if s <= remaining + 1e-9), default=steps[0])
+        pieces.append(step)
+        remaining -= step
+    return pieces
 
 
 ORDERS = ("shuffle", "lift_first", "alternate")
@@ -186,6 +281,39 @@ def _ordered(ids: list[int], vocab: Vocabulary, order: str) -> list[int]:
     ):  # stable: the shuffle stays among the horizontal moves and rotations
         return sorted(ids, key=lambda i: 1 - int(np.sign(vocab[i].delta[2])))
     raise ValueError(f"StdConfig.order={order!r}: expected one of {list(ORDERS)}")
+
+
+def _rotations_in_demo_order(ids: list[int], demo: np.ndarray, vocab: Vocabulary) -> list[int]:
+    """``ids`` with their rotation steps in the order the demonstration ``demo`` ([n, 6] m/deg, the
+    segment's steps) first turned each axis; the other steps, and the slots the rotations take, stay.
+
+    Rotations about different axes do not commute (roll 90 then yaw 90 points the gripper elsewhere
+    than yaw 90 then roll 90), translations commute with them (the TCP stays put while turning).
+    Segments that turn at most one axis come back unchanged.
+    """
+    first: dict[str, int] = {}  # rotation axis -> the first step that turns it
+    for t, row in enumerate(demo):
+        for k in np.flatnonzero(row[3:]):
+            first.setdefault(AXES[3 + k], t)
+    if len(first) < 2:
+        return ids
+    slots = [i for i, a in enumerate(ids) if vocab[a].axis in first]
+    turns = sorted((ids[i] for i in slots), key=lambda a: first[vocab[a].axis])  # stable within an axis
+    out = list(ids)
+    for i, a in zip(slots, turns, strict=True):
+        out[i] = a
+    return out
+
+
+def _demo_steps(demo: np.ndarray, vocab: Vocabulary) -> list[int]:
+    """Vocabulary ids that repeat the demonstration's motion steps ``demo`` ([n, 6] m/deg) in order (a
+    vocabulary step is itself; another displacement is cut as in ``decompose``, unshuffled)."""
+    return [
+        vocab.find(AXES[k], float(np.sign(row[k])) * step).id
+        for row in demo
+        for k in np.flatnonzero(row)
+        for step in _greedy_steps(k, row[k])
+    ]
 
 
 def _deviation(vocab: Vocabulary, rng: random.Random, cfg: StdConfig) -> tuple[int, int]:
@@ -213,23 +341,30 @@ def plan_trajectory(
     vocab: Vocabulary | None = None,
     initial_gripper: float = INITIAL_GRIPPER,
     order: str | None = None,
+    constraints: StdConstraints | None = None,
 ) -> list[PlanStep]:
     """One augmented trajectory for a demonstration (``deltas`` [T, 6] m/deg, ``gripper`` [T] as in
     ``find_waypoints``): per waypoint segment, its gripper change (if any), then the segment's net arm
     displacement as shuffled vocabulary steps, with one deviate-then-recover in the last K of them.
     Executed from the demonstration's start state, it reaches each waypoint in turn (up to remainders
     below half the smallest step). ``order`` overrides ``cfg.order`` ("alternate" plans as "lift_first").
+    ``constraints`` (the task's ``StdConstraints``) add waypoints and keep held segments as demonstrated.
     """
     cfg = cfg or StdConfig()
     vocab = vocab or Vocabulary.default()
     d, g = np.asarray(deltas, dtype=float), np.asarray(gripper, dtype=float)
+    limits = constraints or StdConstraints()
     plan: list[PlanStep] = []
-    for seg, (a, w) in enumerate(split_segments(find_waypoints(d, g, initial_gripper))):
+    for seg, (a, w) in enumerate(split_segments(constrained_waypoints(d, g, limits, initial_gripper))):
         before = initial_gripper if a == 0 else g[a - 1]
         if g[a] != before:  # only a segment's first step can change the gripper (it makes state a a waypoint)
             gripper_id = vocab.nearest([0.0] * 6 + [float(g[a])]).id
             plan.append(PlanStep(gripper_id, True, "gripper", seg))
+        if limits.hold_replays and (g[a:w] < 0.5).all():  # held: the demonstration's own steps
+            plan += [PlanStep(i, True, "move", seg) for i in _demo_steps(d[a:w], vocab)]
+            continue
         ids = _ordered(decompose(d[a:w].sum(axis=0), vocab, rng, cfg.split_prob), vocab, order or cfg.order)
+        ids = _rotations_in_demo_order(ids, d[a:w], vocab)
         moves = [PlanStep(i, True, "move", seg) for i in ids]
         if moves and rng.random() < cfg.recovery_prob:
             at = rng.randrange(max(0, len(moves) - cfg.recovery_window), len(moves))
@@ -274,19 +409,21 @@ def augment_demonstration(
     ``step(action_id) -> (obs, reward, terminated, truncated, info)``). start_state: ``env.get_state()``
     at the demonstration's start. action_ids: the demonstration's vocabulary ids, in order.
     Each trajectory tries up to ``cfg.attempts`` plans and keeps the first that succeeds (else the last).
-    The gripper at the start is read from the env's arm (``place_on`` starts holding the object).
+    The gripper at the start is read from the env's arm (``place_on`` starts holding the object), the
+    constraints from the env's task (``task.std``, none if it has none).
     """
     cfg = cfg or StdConfig()
     vocab = getattr(env, "vocab", None) or Vocabulary.default()
     env.reset_to(start_state)
     initial = _gripper_now(env)
+    constraints = getattr(getattr(env, "task", None), "std", None) or StdConstraints()
     deltas, gripper = arrays_from_actions(action_ids, vocab, initial)
     out = []
     for index in range(cfg.trajectories):
         for attempt in range(max(1, cfg.attempts)):
             rng = random.Random(cfg.seed + index + 1000 * attempt)
             order = ("lift_first", "shuffle")[attempt % 2] if cfg.order == "alternate" else cfg.order
-            plan = plan_trajectory(deltas, gripper, rng, cfg, vocab, initial, order)
+            plan = plan_trajectory(deltas, gripper, rng, cfg, vocab, initial, order, constraints)
             samples, success, steps = run_plan(env, start_state, plan)
             if success:
                 break

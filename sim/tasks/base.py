@@ -19,6 +19,7 @@ import numpy as np
 from ela.sim.actions import Action, Vocabulary
 from ela.sim.arm import HOME_ROT, Arm, rot_angle_deg, rpy_delta_matrix
 from ela.sim.objects import get_category
+from ela.sim.std import StdConstraints
 
 POS_STEPS = (0.20, 0.10, 0.05, 0.01)  # m, the vocabulary's translation steps, largest first
 ROT_STEPS = (90.0, 45.0, 15.0, 5.0)  # deg
@@ -36,6 +37,7 @@ class Task:
     family: str = "common"  # "common" (Sec. 5.4.1) or "novel" (Sec. 5.4.2)
     max_steps: int = 40  # supervisions allowed in one episode
     fixtures: tuple[str, ...] = ()  # fixture kinds the scene needs
+    std: StdConstraints = StdConstraints()  # where STD must not diversify (default: free motion throughout)
 
     def __init__(self) -> None:
         self.vocab = Vocabulary.default()

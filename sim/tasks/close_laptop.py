@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ela.sim.scene import ObjectSpec, SceneSpec
+from ela.sim.std import StdConstraints
 from ela.sim.tasks import base
 
 START_OPENNESS = (0.25, 0.45)  # fraction of the hinge's travel (110 deg) the lid starts at
@@ -16,6 +17,8 @@ class CloseLaptop(base.Task):
     family = "novel"
     max_steps = 30
     fixtures = ("laptop",)
+    # down to TRAVEL_Z first (the press point is out of reach higher up), then across, then straight down
+    std = StdConstraints(approach_waypoints=True, departure_waypoints=True)
 
     def __init__(self) -> None:
         super().__init__()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from ela.sim.arm import HOME_ROT, rpy_delta_matrix
 from ela.sim.scene import ObjectSpec, SceneSpec
+from ela.sim.std import StdConstraints
 from ela.sim.tasks import base
 
 # "tilt arm up 90 degrees" then "roll arm 90 degrees clockwise": pointing forward, fingers vertical
@@ -18,6 +19,9 @@ class OpenDrawer(base.Task):
     family = "novel"
     max_steps = 30
     fixtures = ("drawer",)
+    # the handle is entered straight from in front (a descent above it lands on the cabinet), and the
+    # held pull follows the slide
+    std = StdConstraints(approach_waypoints=True, hold_replays=True)
 
     def scene_spec(self, rng) -> SceneSpec:
         others = [

@@ -6,6 +6,7 @@ import numpy as np
 
 from ela.sim.arm import HOME_ROT, rpy_delta_matrix
 from ela.sim.scene import ObjectSpec, SceneSpec
+from ela.sim.std import StdConstraints
 from ela.sim.tasks import base
 
 SIDE_ROT = rpy_delta_matrix(0.0, -90.0, 0.0) @ HOME_ROT  # pointing forward, fingers side by side
@@ -19,6 +20,8 @@ class OpenTrashCan(base.Task):
     family = "novel"
     max_steps = 50
     fixtures = ("trash_can",)
+    # the gripper goes in under the tab from in front and below (forward first would press the lid shut)
+    std = StdConstraints(approach_waypoints=True)
 
     def scene_spec(self, rng) -> SceneSpec:
         others = [

@@ -296,3 +296,116 @@ def test_place_task_plans_start_closed():
     env.close()
     assert success and trajectory.success
     assert [s.action_id for s in trajectory.plan if s.kind == "gripper"] == [49]  # open to let go; no close
+
+
+# ---- task constraints: approach and departure waypoints, held segments, rotation order ----
+
+from ela.sim.std import (  # noqa: E402
+    StdConstraints,
+    approach_starts,
+    constrained_waypoints,
+    departure_ends,
+)
+
+
+def _drawer_demo():
+    # forward, right, lower, forward x3 into the handle, close, pull back x2
+    deltas = _steps(
+        (0, 0.1), (1, -0.1), (2, -0.2), (0, 0.05), (0, 0.01), (0, 0.01), (-1, 0), (0, -0.05), (0, -0.05)
+    )
+    gripper = [OPEN] * 6 + [CLOSED] * 3
+    return np.array(deltas), np.array(gripper)
+
+
+def test_approach_starts_where_the_last_straight_run_begins():
+    deltas, gripper = _drawer_demo()
+    assert find_waypoints(deltas, gripper) == [6, 7, 9]
+    assert approach_starts(deltas, gripper) == [3]  # before forward 5 + 1 + 1 cm into the handle
+    # a run that makes up its whole segment (the pull, the close) adds nothing
+    assert constrained_waypoints(deltas, gripper, StdConstraints(approach_waypoints=True)) == [3, 6, 7, 9]
+    assert constrained_waypoints(deltas, gripper, StdConstraints()) == find_waypoints(deltas, gripper)
+
+
+def test_a_run_is_one_axis_one_way():
+    # lower, forward 5 cm, left 1 cm, forward 1 cm twice: the run into the final state is the last two
+    deltas = _steps((2, -0.1), (0, 0.05), (1, 0.01), (0, 0.01), (0, 0.01))
+    assert approach_starts(deltas, [OPEN] * 5) == [3]  # the left step ends the run
+    after_a_pause = _steps((2, -0.1), (-1, 0), (0, 0.05))
+    assert approach_starts(after_a_pause, [OPEN] * 3) == [2]  # a zero step moves no axis: it ends the run
+
+
+def test_departure_ends_after_the_gripper_change():
+    # close, lower x2 to the travel height, forward, left, then down onto the lid
+    deltas = np.array(_steps((-1, 0), (2, -0.05), (2, -0.01), (0, 0.2), (1, 0.1), (2, -0.1)))
+    gripper = [CLOSED] * 6
+    assert find_waypoints(deltas, gripper) == [0, 6]
+    assert departure_ends(deltas, gripper) == [3]
+    both = StdConstraints(approach_waypoints=True, departure_waypoints=True)
+    assert constrained_waypoints(deltas, gripper, both) == [0, 3, 5, 6]
+    plan = plan_trajectory(deltas, gripper, random.Random(0), StdConfig(recovery_prob=0.0), constraints=both)
+    assert [s.kind for s in plan][0] == "gripper"
+    for seg, (a, w) in enumerate(split_segments([0, 3, 5, 6])):
+        moved = np.sum([_arm(s.action_id) for s in plan if s.segment == seg], axis=0)
+        assert moved == pytest.approx(deltas[a:w].sum(axis=0), abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_constrained_plans_reach_every_waypoint_and_replay_held_segments(seed):
+    deltas, gripper = _drawer_demo()
+    limits = StdConstraints(approach_waypoints=True, hold_replays=True)
+    plan = plan_trajectory(
+        deltas, gripper, random.Random(seed), StdConfig(split_prob=0.5), constraints=limits
+    )
+    segments = split_segments(constrained_waypoints(deltas, gripper, limits))
+    assert segments == [(0, 3), (3, 6), (6, 7), (7, 9)]
+    for seg, (_, w) in enumerate(segments):
+        done = [s for s in plan if s.segment <= seg]
+        assert np.sum([_arm(s.action_id) for s in done], axis=0) == pytest.approx(deltas[:w].sum(axis=0))
+    approach = [s for s in plan if s.segment == 1 and s.kind == "move"]
+    assert {int(np.flatnonzero(_arm(s.action_id))[0]) for s in approach} == {0}  # straight on x
+    held = [s for s in plan if s.segment == 3]
+    assert [_arm(s.action_id).tolist() for s in held] == deltas[7:9].tolist()  # the pull, step by step
+    assert all(s.kind == "move" and s.record for s in held)
+    assert any(s.kind == "deviation" for s in plan if s.segment == 0)  # free motion still deviates
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_rotations_about_different_axes_keep_the_demo_order(seed):
+    # roll 90, yaw 90 (as when pointing the gripper at a drawer handle), then forward and lower
+    deltas, gripper = arrays_from_actions([VOCAB.find("roll", 90.0).id, VOCAB.find("yaw", 90.0).id, 6, 18])
+    plan = plan_trajectory(deltas, gripper, random.Random(seed), StdConfig(split_prob=0.5, recovery_prob=0.0))
+    turns = [VOCAB[s.action_id].axis for s in plan if VOCAB[s.action_id].axis in ("roll", "pitch", "yaw")]
+    assert turns == sorted(turns, key=("roll", "yaw").index) and set(turns) == {"roll", "yaw"}
+    assert np.sum([_arm(s.action_id) for s in plan], axis=0) == pytest.approx(deltas.sum(axis=0))
+
+
+def test_tasks_declare_their_constraints():
+    from ela.sim.tasks import TASKS
+
+    assert all(isinstance(t.std, StdConstraints) for t in TASKS.values())
+    assert TASKS["open_drawer"].std.hold_replays and TASKS["open_drawer"].std.approach_waypoints
+    assert TASKS["open_trash_can"].std.approach_waypoints
+    assert TASKS["close_laptop"].std.departure_waypoints
+    assert TASKS["pick_up"].std == StdConstraints()  # free motion between the paper's waypoints
+
+
+def test_open_drawer_trajectories_keep_the_handle():
+    from ela.sim.env import TabletopEnv
+    from ela.sim.std import augment_demonstration
+
+    env = TabletopEnv(task="open_drawer", image_size=32)
+    env.reset(seed=12000)
+    start, ids, success = env.get_state(), [], False
+    while not success and env.steps < env.max_steps:
+        action = env.teleop_action()
+        _, _, success, _, _ = env.step(action.id)
+        ids.append(action.id)
+    trajectories = augment_demonstration(env, start, ids, StdConfig(seed=7919 * 120))
+    env.close()
+    assert success and [t.success for t in trajectories] == [True, True, True]
+    deltas, gripper = arrays_from_actions(ids)
+    segments = split_segments(constrained_waypoints(deltas, gripper, env.task.std))
+    for t in trajectories:
+        for seg, (a, w) in enumerate(segments):
+            if (gripper[a:w] < 0.5).all():  # the close and the held pulls replay the demo
+                assert [s.action_id for s in t.plan if s.segment == seg] == ids[a:w]
