@@ -1,5 +1,5 @@
-"""PROGrasp offline (chapter 4, §4.5.1): train VG, Q-gen and A-int on IM-Dial-sim and evaluate target
-discovery against the simulated user.
+"""PROGrasp (chapter 4, §4.5): train VG, Q-gen and A-int on IM-Dial-sim, evaluate target discovery
+against the simulated user offline and grasp online in the sim.
 
     ray job submit --address "$(ela cluster address)" --working-dir . \\
         --runtime-env-json "$(ela cluster runtime-env)" -- \\
@@ -8,9 +8,11 @@ discovery against the simulated user.
 Stages: IM-Dial-sim (one Ray task per split) → CLIP → proposal features (one task per split) → the
 three modules (three tasks at once) → evaluation actors over shards of every split's records →
 Table 4.1 (Acc@0.5/0.9 of PROGrasp, LiteralGrasp, A-int-only, SilentGrasp, Random, GDH on val and
-the upper bound), Table 4.4 (questions until IoU > 0.5) and the λ × T sweep of Fig. 4.5. Each stage,
-each split and each method within it is an MLflow run nested under the job's run; ``resume=<run_id>``
-continues an interrupted job from its last finished stage in the same run.
+the upper bound), Table 4.4 (questions until IoU > 0.5) and the λ × T sweep of Fig. 4.5 → online
+actors grasp ``online.episodes`` test-seen scenes with SilentGrasp, LiteralGrasp and PROGrasp →
+Table 4.5 (object discovery / grasp success, ambiguous and non-ambiguous scenes). Each stage, each
+split and each method within it is an MLflow run nested under the job's run; ``resume=<run_id>``
+continues an interrupted job from its last finished stage in the same run (see docs/prograsp.md).
 """
 
 from __future__ import annotations
@@ -19,7 +21,10 @@ import sys
 from dataclasses import dataclass, field
 
 from ela.models.clip import ClipConfig
+from ela.platform.config import ConfigError
+from ela.sim.grasping import GraspConfig
 from ela.workers.prograsp_eval_actors import EvalConfig
+from ela.workers.prograsp_online_actors import OnlineEvalConfig
 from ela.workers.prograsp_train import FeatureConfig, ModuleTrainConfig
 
 
@@ -55,7 +60,9 @@ class PrograspEvalConfig:
     )  # Algorithm 1's modules at test time; eval.rounds = T
     lam: float = 0.9  # PROGrasp's λ (§4.5.1: 0.9 is best)
     sweep_lams: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0])  # Fig. 4.5
-    actors: int = 2  # evaluation actors
+    online: OnlineEvalConfig = field(default_factory=OnlineEvalConfig)  # Table 4.5's episodes
+    grasp: GraspConfig = field(default_factory=GraspConfig)  # how the online episodes grasp a box
+    actors: int = 2  # evaluation actors (offline and online)
     shard_size: int = 20  # records per evaluation shard
     seed: int = 0  # data, initialization, dialogs
 
@@ -65,7 +72,27 @@ def parse(argv: list[str]) -> PrograspEvalConfig:
     from ela.platform.config import load_config, preset_path
 
     preset = next((a.split("=", 1)[1] for a in argv if a.startswith("preset=")), "default")
-    return load_config(PrograspEvalConfig, preset_path("prograsp", preset), [*argv, f"preset={preset}"])
+    cfg = load_config(PrograspEvalConfig, preset_path("prograsp", preset), [*argv, f"preset={preset}"])
+    return check(cfg)
+
+
+def check(cfg: PrograspEvalConfig) -> PrograspEvalConfig:
+    """``cfg`` if the values that no type says are sound; else ConfigError naming the key."""
+    sizes = cfg.sizes.as_splits()
+    if cfg.online.episodes < 0:
+        raise ConfigError(f"online.episodes: expected 0 or more, got {cfg.online.episodes}",
+                          "online.episodes", cfg.online.episodes, "an int >= 0")  # fmt: skip
+    if cfg.online.episodes > sizes["test-seen"] and not cfg.data_dir:
+        raise ConfigError(
+            f"online.episodes={cfg.online.episodes}: the online scenes come from test-seen, which has "
+            f"sizes.test_seen={sizes['test-seen']} records",
+            "online.episodes", cfg.online.episodes, f"at most sizes.test_seen ({sizes['test-seen']})",
+        )  # fmt: skip
+    if not 0.0 <= cfg.online.non_ambiguous <= 1.0:
+        value = cfg.online.non_ambiguous
+        raise ConfigError(f"online.non_ambiguous: expected a fraction in [0, 1], got {value}",
+                          "online.non_ambiguous", value, "a float in [0, 1]")  # fmt: skip
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:

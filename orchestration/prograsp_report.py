@@ -1,6 +1,7 @@
 """What the PROGrasp evaluation shows: Table 4.1 (Acc@0.5/0.9 per method and split), Table 4.4
 (questions until IoU > 0.5) and Fig. 4.5 (Acc@0.9 on val over λ and T, with the upper bound per T),
-all computed from the per-record rows of ``workers/prograsp_eval_actors.py``."""
+all computed from the per-record rows of ``workers/prograsp_eval_actors.py``; Table 4.5 (online
+object discovery / grasp success) from ``workers/prograsp_online.summarize``."""
 
 from __future__ import annotations
 
@@ -134,3 +135,36 @@ def sweep_figure(result: dict):
 def metric_name(key: str) -> str:
     """An MLflow-legal metric name (``acc@0.5`` → ``acc_at_0.5``)."""
     return key.replace("@", "_at_")
+
+
+ONLINE_GROUPS = (("ambiguous", "Ambiguous"), ("non_ambiguous", "Non-Ambiguous"), (None, "Total"))
+
+
+def online_metrics(summary: dict) -> dict[str, float]:
+    """One method's Table 4.5 figures (``prograsp_online.summarize``) as flat metrics: ``discovery``,
+    ``grasp_success``, ``questions``, ``episodes`` and the same prefixed ``ambiguous_`` and
+    ``non_ambiguous_``."""
+    out = {k: float(v) for k, v in summary.items() if not isinstance(v, dict)}
+    for group, _ in ONLINE_GROUPS[:2]:
+        out.update({f"{group}_{k}": float(v) for k, v in summary[group].items()})
+    return out
+
+
+def online_table(online: dict[str, dict], T: int, lam: float) -> Table:
+    """Table 4.5: object discovery / grasp success in percent per method, ambiguous, non-ambiguous
+    and all scenes (the episode count in each header)."""
+    first = next(iter(online.values()))
+    table = Table(title=f"Online grasping (Table 4.5): object discovery / success rate, T = {T}, λ = {lam}")
+    table.add_column("method")
+    for group, title in ONLINE_GROUPS:
+        n = (first[group] if group else first)["episodes"]
+        table.add_column(f"{title} ({n})", justify="right")
+    for method, summary in online.items():
+        cells = []
+        for group, _ in ONLINE_GROUPS:
+            s = summary[group] if group else summary
+            cells.append(
+                f"{100 * s['discovery']:.0f} / {100 * s['grasp_success']:.0f}" if s["episodes"] else "-"
+            )
+        table.add_row(method, *cells)
+    return table

@@ -1,6 +1,7 @@
 """The stages of the PROGrasp job (see prograsp_eval.py): each a method whose result is kept in the
 run's ``state.json`` and whose MLflow run is nested under the job's, so a resumed job skips what
-finished. Per-record evaluation rows live in the run store (``eval/<split>`` shards)."""
+finished. Per-record evaluation rows and online episodes live in the run store (``eval/<split>`` and
+``online/episodes`` shards), so a resumed stage skips the shards that finished."""
 
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from ela.orchestration.prograsp_report import (
     accuracy_table,
     efficiency_table,
     metric_name,
+    online_metrics,
+    online_table,
     split_results,
     sweep,
     sweep_figure,
@@ -31,9 +34,14 @@ from ela.platform.store import RunStore
 from ela.platform.tracking import Tracker
 from ela.workers.fleet import run_fleet
 from ela.workers.prograsp_eval_actors import PrograspEvalActor, split_files
+from ela.workers.prograsp_online import METHODS as ONLINE_METHODS
+from ela.workers.prograsp_online import OnlineConfig, summarize
+from ela.workers.prograsp_online_actors import STAGE as ONLINE_STAGE
+from ela.workers.prograsp_online_actors import PrograspOnlineActor
 from ela.workers.prograsp_train import MODULES, encode_split_task, train_module_task
 
 EVAL_SPLITS = ("val", "test-seen", "test-unseen", "test-cluttered")
+ONLINE_NAMES = dict(zip(ONLINE_METHODS, ("SilentGrasp", "LiteralGrasp", "PROGrasp"), strict=True))
 
 
 @ray.remote(num_cpus=1, max_retries=1, max_calls=1)  # a fresh process: MuJoCo's EGL context goes with it
@@ -100,7 +108,10 @@ class PrograspJob:
         results = {s: self.stage(f"eval-{s}", lambda s=s: self.summarize(s)) for s in self.splits()}
         if "val" in results:
             self.stage("sweep", self.sweep)
-        self.report({s: r["methods"] for s, r in results.items()})
+        online = None
+        if self.cfg.online.episodes > 0:
+            online = self.stage("online", lambda: self.online(clip, ckpts))["methods"]
+        self.report({s: r["methods"] for s, r in results.items()}, online)
 
     def splits(self) -> list[str]:
         return [s for s in EVAL_SPLITS if self.cfg.sizes.as_splits()[s] > 0]
@@ -219,17 +230,76 @@ class PrograspJob:
         return {"acc": {str(T): v for T, v in result["acc"].items()}, "lams": result["lams"],
                 "upper": {str(T): v for T, v in result["upper"].items()}}  # fmt: skip
 
-    def report(self, results: dict[str, dict]) -> None:
-        """Print Tables 4.1 and 4.4 (rich) and log them to the job's run with the headline metrics."""
+    def online(self, clip: str, ckpts: dict) -> dict:
+        """Table 4.5: every method grasps the first ``online.episodes`` test-seen scenes on a fleet of
+        online actors, the last ``online.non_ambiguous`` of them reduced to the target as the only
+        candidate; each method's figures in a run nested under this stage's."""
+        n = self.cfg.online.episodes
+        split = self.split_path("test-seen")
+        _, records = read_split(split)
+        if n > len(records):
+            raise ValueError(f"online.episodes={n}: {split} has only {len(records)} records")
+        single = round(n * self.cfg.online.non_ambiguous)
+        jobs = [
+            (i, split, records[i].id, i >= n - single, self.cfg.eval.rounds, self.cfg.lam) for i in range(n)
+        ]
+        cfg = replace(self.cfg.eval, seed=self.cfg.seed)
+        online = OnlineConfig(image_size=self.cfg.image_size)
+        args = (self.store, clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg, self.cfg.features, online,
+                self.cfg.grasp)  # fmt: skip
+
+        def progress(index, result, finished, total):
+            self.say(f"online: {finished}/{total} scenes")
+
+        make = lambda slot: PrograspOnlineActor.remote(*args)  # noqa: E731
+        report = run_fleet(make, "run_scene", list(range(n)), self.cfg.actors,
+                           lambda k: self.store.is_done(ONLINE_STAGE, k), lambda k: jobs[k],
+                           on_result=progress)  # fmt: skip
+        rows = [r for r in self.store.iter_jsonl(ONLINE_STAGE) if r["index"] < n]
+        methods = {}
+        for method, name in ONLINE_NAMES.items():
+            methods[name] = summarize([r for r in rows if r["method"] == method])
+            params = {"episodes": n, "non_ambiguous_scenes": single}
+            if method != "silent":  # SilentGrasp asks nothing: neither T nor λ applies
+                params.update(T=cfg.rounds, lam=0.0 if method == "literal" else self.cfg.lam)
+            with self.tracker.stage(name, params):
+                self.tracker.log_metrics(online_metrics(methods[name]))
+        self.tracker.log_text(_episodes_text(rows), "samples/online.txt")
+        return {
+            "episodes": n,
+            "non_ambiguous_scenes": single,
+            "restarts": report.restarts,
+            "methods": methods,
+        }
+
+    def report(self, results: dict[str, dict], online: dict[str, dict] | None = None) -> None:
+        """Print Tables 4.1, 4.4 and 4.5 (rich) and log them to the job's run with the headline metrics."""
         console = Console(record=True, width=150)
         T, lam = self.cfg.eval.rounds, self.cfg.lam
         console.print(accuracy_table(results, f"Target discovery (Table 4.1): Acc@IoU, T = {T}, λ = {lam}"))
         console.print(efficiency_table(results, T))
+        if online:
+            console.print(online_table(online, T, lam))
         self.tracker.log_text(console.export_text(), "report/tables.txt")
         for split, methods in results.items():
             for method in ("PROGrasp", "LiteralGrasp"):
                 if method in methods:
                     self.tracker.log_metrics({f"{split}_{method}_acc_at_0.5": methods[method]["acc@0.5"]})
+        for method, figures in (online or {}).items():
+            self.tracker.log_metrics({f"online_{method}_{k}": v for k, v in online_metrics(figures).items()
+                                      if k in ("discovery", "grasp_success")})  # fmt: skip
+
+
+def _episodes_text(rows: list[dict]) -> str:
+    """One block per online episode: method, dialog, chosen box and the grasp's outcome."""
+    lines = []
+    for r in sorted(rows, key=lambda r: (r["index"], ONLINE_METHODS.index(r["method"]))):
+        kind = "ambiguous" if r["ambiguous"] else "non-ambiguous"
+        lines.append(f"{r['id']} ({kind}) {ONLINE_NAMES[r['method']]}: {r['dialog'][0]}")
+        lines += [f"  Q: {q}  A: {a}" for q, a in zip(r["dialog"][1::2], r["dialog"][2::2], strict=False)]
+        lines.append(f"  -> IoU {r['iou']:.2f}, discovered {r['discovered']}, grasp {r['grasp_success']}"
+                     + (f" ({'; '.join(r['grasp_reasons'])})" if r["grasp_reasons"] else ""))  # fmt: skip
+    return "\n".join(lines)
 
 
 def _dialogs_text(rows: list[dict], lam: float) -> str:

@@ -163,8 +163,8 @@ def run_online_episode(
 
 
 def summarize(episodes: list[dict]) -> dict:
-    """Table 4.5's figures over episodes of one method: discovery and grasp success rates (0..1),
-    mean questions, and the same rates over the ambiguous episodes."""
+    """Table 4.5's figures over episodes of one method: discovery and grasp success rates (0..1) and
+    mean questions, over all episodes and over the ambiguous and the non-ambiguous ones."""
 
     def rates(rows: list[dict]) -> dict:
         n = len(rows)
@@ -175,7 +175,33 @@ def summarize(episodes: list[dict]) -> dict:
             "questions": sum(r["questions"] for r in rows) / n if n else 0.0,
         }
 
-    return {**rates(episodes), "ambiguous": rates([r for r in episodes if r["ambiguous"]])}
+    return {
+        **rates(episodes),
+        "ambiguous": rates([r for r in episodes if r["ambiguous"]]),
+        "non_ambiguous": rates([r for r in episodes if not r["ambiguous"]]),
+    }
+
+
+def non_ambiguous_entry(scene_meta: dict, config: OnlineConfig | None = None) -> dict:
+    """The scene entry with every candidate but the target taken off the table, so that one object
+    satisfies the instruction (Table 4.5's non-ambiguous group). The scene is rebuilt and its graph
+    (boxes, relations) recomputed; object ids shift down past the removed ones; id gets "-single"."""
+    cfg = config or OnlineConfig()
+    target = int(scene_meta["target_id"])
+    drop = set(scene_meta["candidate_ids"]) - {target}
+    spec = dict(scene_meta["spec"])
+    spec["objects"] = [o for i, o in enumerate(spec["objects"]) if i not in drop]
+    new_target = target - sum(i < target for i in drop)
+    entry = {**scene_meta, "id": f"{scene_meta.get('id')}-single", "spec": spec,
+             "target_id": new_target, "candidate_ids": [new_target]}  # fmt: skip
+    scene, _ = build_episode_scene(entry, cfg)
+    try:
+        entry["graph"] = scene.graph(cfg.camera)
+    finally:
+        scene.close()
+    if entry["graph"]["objects"][new_target]["box"] is None:
+        raise ValueError(f"scene entry {scene_meta.get('id')!r}: the target is out of view once alone")
+    return entry
 
 
 def load_module_factory(spec: str) -> ModuleFactory:
@@ -211,37 +237,32 @@ def load_module_factory(spec: str) -> ModuleFactory:
 
 def _checkpoint_factory(folder: Path) -> ModuleFactory:
     """The trained VG / Q-gen / A-int of ``folder`` as a factory that encodes each new image's crops."""
-    import torch
-    from PIL import Image
-
-    from ela.models.clip import encode_images, load_clip
-    from ela.models.prograsp_modules import box_geometry, crop_boxes, pool_patches
     from ela.workers.prograsp_eval_actors import EvalConfig, PrograspModules
-    from ela.workers.prograsp_train import FeatureConfig
 
     paths = {k: folder / f"{k}.pt" for k in ("clip", "vg", "qgen", "aint")}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise FileNotFoundError(f"--modules {folder}: missing checkpoints {missing}")
     modules = PrograspModules(*(str(paths[k]) for k in ("clip", "vg", "qgen", "aint")), EvalConfig())
-    clip_model, _, _, clip_cfg = load_clip(str(paths["clip"]))
-    fcfg, side = FeatureConfig(), clip_cfg.image_size
+    return module_factory(modules)
+
+
+def module_factory(modules, features=None, seed: int = 0) -> ModuleFactory:
+    """A :data:`ModuleFactory` over loaded :class:`~ela.workers.prograsp_eval_actors.PrograspModules`:
+    each image's proposals are encoded by ``workers/prograsp_train.proposal_features`` (the features
+    the modules trained on, ``features`` a FeatureConfig or None for the defaults); ``seed`` seeds
+    Q-gen's sampling."""
+    from ela.workers.prograsp_train import proposal_features
 
     def factory(image: np.ndarray, boxes: list[Box]):
-        crops = [np.asarray(Image.fromarray(c).resize((side, side), Image.BILINEAR))
-                 for c in crop_boxes(image, boxes, fcfg.crop_margin)]  # fmt: skip
-        enc = encode_images(clip_model, np.stack(crops), patches=True)
-        feat = {
-            "boxes": torch.tensor(boxes, dtype=torch.float32),
-            "image": torch.from_numpy(encode_images(clip_model, image[None])["global"][0]),
-            "crops": torch.from_numpy(enc["global"]),
-            "patches": torch.from_numpy(pool_patches(enc["patch"], fcfg.patch_side)),
-            "geometry": torch.from_numpy(box_geometry(boxes, image.shape[1])),
-        }
-        return (
-            modules.grounding(feat),
-            modules.question_fn(feat, torch.Generator().manual_seed(0)),
-            modules.answer_fn(feat),
-        )
+        return bind_modules(modules, proposal_features(modules.clip, image, boxes, features), seed)
 
     return factory
+
+
+def bind_modules(modules, feat: dict, seed: int = 0) -> tuple[VisualGrounding, QGen, AInt]:
+    """(vg, qgen, aint) of loaded modules bound to one image's proposal features (fresh Q-gen state)."""
+    import torch
+
+    generator = torch.Generator().manual_seed(seed)
+    return modules.grounding(feat), modules.question_fn(feat, generator), modules.answer_fn(feat)

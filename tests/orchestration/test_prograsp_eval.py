@@ -1,28 +1,37 @@
-"""The PROGrasp evaluation: the report math on hand-made rows, the presets, and the smoke job end to
-end through `ray job submit` on the cluster that `ela cluster up` started."""
+"""The PROGrasp evaluation: the report math on hand-made rows, the presets, the smoke job end to
+end through `ray job submit` on the cluster that `ela cluster up` started, and an interrupted job
+resumed in the same MLflow run."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from mlflow.tracking import MlflowClient
+from rich.console import Console
 
 from ela.orchestration.prograsp_eval import parse
 from ela.orchestration.prograsp_report import (
     accuracy,
     accuracy_table,
     chosen_box,
+    online_metrics,
+    online_table,
     predicted,
     questions_needed,
     split_results,
     sweep,
 )
 from ela.platform.config import ConfigError
+from ela.platform.store import RunStore
+from ela.workers.prograsp_online import summarize
 
 BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[2]
@@ -86,6 +95,32 @@ def test_presets_load_and_bad_keys_are_named() -> None:
     assert math.isclose(parse([]).lam, 0.9)
     with pytest.raises(ConfigError, match="no_such_key"):
         parse(["preset=smoke", "eval.no_such_key=1"])
+    assert smoke.online.episodes == 2 and paper.online.episodes == 100 and paper.online.non_ambiguous == 0.4
+    with pytest.raises(ConfigError, match="online.episodes=5: .* sizes.test_seen=4"):
+        parse(["preset=smoke", "online.episodes=5"])
+    with pytest.raises(ConfigError, match="online.non_ambiguous"):
+        parse(["preset=smoke", "online.non_ambiguous=1.5"])
+
+
+def test_online_table_splits_ambiguous_and_non_ambiguous_scenes() -> None:
+    def episode(discovered: bool, success: bool, ambiguous: bool) -> dict:
+        return {"discovered": discovered, "grasp_success": success, "questions": 3, "ambiguous": ambiguous}
+
+    rows = [episode(True, True, True), episode(False, False, True), episode(True, False, False)]
+    summary = summarize(rows)
+    metrics = online_metrics(summary)
+    assert metrics["episodes"] == 3 and math.isclose(metrics["discovery"], 2 / 3)
+    assert math.isclose(metrics["grasp_success"], 1 / 3) and metrics["questions"] == 3.0
+    assert metrics["ambiguous_episodes"] == 2 and metrics["ambiguous_discovery"] == 0.5
+    assert metrics["non_ambiguous_discovery"] == 1.0 and metrics["non_ambiguous_grasp_success"] == 0.0
+    console = Console(record=True, width=150)
+    console.print(online_table({"PROGrasp": summary, "SilentGrasp": summarize(rows[:1])}, 3, 0.9))
+    text = console.export_text()
+    assert "Ambiguous (2)" in text and "Non-Ambiguous (1)" in text and "Total (3)" in text
+    prograsp = next(line for line in text.splitlines() if "PROGrasp" in line)
+    assert [c.strip() for c in prograsp.split("│")[2:5]] == ["50 / 50", "100 / 0", "67 / 33"]
+    silent = next(line for line in text.splitlines() if "SilentGrasp" in line)
+    assert [c.strip() for c in silent.split("│")[2:5]] == ["100 / 100", "-", "100 / 100"]
 
 
 def _env(home: Path, tmp_path: Path) -> dict[str, str]:
@@ -119,6 +154,7 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     finally:
         _run([ELA, "cluster", "down"], env)
     assert "Table 4.1" in log and "PROGrasp" in log and "Communicative efficiency" in log
+    assert "Online grasping (Table 4.5)" in log
     client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
     runs = client.search_runs([client.get_experiment_by_name("prograsp").experiment_id], max_results=500)
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
@@ -130,9 +166,8 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
 
     stages = children(pid)
     splits = ("val", "test-seen", "test-unseen", "test-cluttered")
-    assert {"data", "clip", "features", "train", "evaluate", "sweep", *(f"eval-{s}" for s in splits)} <= set(
-        stages
-    )
+    assert {"data", "clip", "features", "train", "evaluate", "sweep", "online",
+            *(f"eval-{s}" for s in splits)} <= set(stages)  # fmt: skip
     assert set(children(stages["train"].info.run_id)) == {"vg", "qgen", "aint"}
     val = children(stages["eval-val"].info.run_id)
     assert {"PROGrasp", "LiteralGrasp", "A-int-only", "SilentGrasp", "Random", "GDH", "Upper bound"} == set(
@@ -155,3 +190,68 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     assert "report/tables.txt" in artifacts
     sweep_art = {a.path for a in client.list_artifacts(stages["sweep"].info.run_id, "report")}
     assert "report/fig4_5_sweep.png" in sweep_art
+    # Table 4.5: the three methods on the same 2 scenes (1 ambiguous, 1 reduced to one candidate)
+    online = children(stages["online"].info.run_id)
+    assert set(online) == {"SilentGrasp", "LiteralGrasp", "PROGrasp"}
+    for method, run in online.items():
+        m = run.data.metrics
+        assert m["episodes"] == 2 and m["ambiguous_episodes"] == 1 and m["non_ambiguous_episodes"] == 1
+        assert m["questions"] == (0.0 if method == "SilentGrasp" else 3.0)
+        for key in ("discovery", "grasp_success", "ambiguous_discovery", "non_ambiguous_grasp_success"):
+            assert 0.0 <= m[key] <= 1.0
+    assert {"online_PROGrasp_discovery", "online_SilentGrasp_grasp_success"} <= set(parents[0].data.metrics)
+    episodes = list(RunStore(pid, home=str(home)).iter_jsonl("online/episodes"))
+    assert len(episodes) == 6 and sum(e["ambiguous"] for e in episodes) == 3
+    online_art = {a.path for a in client.list_artifacts(stages["online"].info.run_id, "samples")}
+    assert "samples/online.txt" in online_art
+
+
+@pytest.mark.slow
+def test_an_interrupted_job_resumes_in_the_same_run(tmp_path: Path) -> None:
+    """SIGKILL the driver (and its in-process Ray) once the modules are trained, then resume it: the
+    finished stages are skipped, the rest finish in the same MLflow run."""
+    home = tmp_path / "home"
+    env = _env(home, tmp_path)
+    cmd = [str(BIN / "python"), "orchestration/prograsp_eval.py", "preset=smoke"]
+    log_file = open(tmp_path / "first.log", "w")  # noqa: SIM115 (the child writes it while we poll)
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, env=env, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    state_files = []
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        state_files = list((home / "runs").glob("*/state.json")) if (home / "runs").exists() else []
+        if state_files and "train" in json.loads(state_files[0].read_text() or "{}"):
+            break
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    log_file.close()
+    assert state_files, (tmp_path / "first.log").read_text()[-3000:]
+    run_id = state_files[0].parent.name
+    before = json.loads(state_files[0].read_text())
+    assert "train" in before and "online" not in before
+    vg = Path(before["train"]["vg"])
+    trained_at = vg.stat().st_mtime_ns
+
+    log = _run([*cmd, f"resume={run_id}"], env)
+    for stage in ("data", "clip", "features", "train"):
+        assert f"{stage}: done earlier, skipped" in log
+    assert "(resumed)" in log and "Online grasping (Table 4.5)" in log
+    after = json.loads(state_files[0].read_text())
+    assert {"evaluate", "eval-val", "sweep", "online"} <= set(after) and after["train"] == before["train"]
+    assert vg.stat().st_mtime_ns == trained_at  # the modules were not trained again
+    client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
+    runs = client.search_runs([client.get_experiment_by_name("prograsp").experiment_id], max_results=500)
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
+    stages = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == run_id]
+    names = [r.info.run_name for r in stages]
+    assert names.count("train") == 1 and names.count("data") == 1  # finished stages were not run again
+    assert all(r.info.status == "FINISHED" for r in stages)
+    online = next(r for r in stages if r.info.run_name == "online")
+    methods = {r.info.run_name for r in runs if r.data.tags.get("mlflow.parentRunId") == online.info.run_id}
+    assert methods == {"SilentGrasp", "LiteralGrasp", "PROGrasp"}
+    assert len(list(RunStore(run_id, home=str(home)).iter_jsonl("online/episodes"))) == 6
+    artifacts = {a.path for a in client.list_artifacts(run_id, "report")}
+    assert "report/tables.txt" in artifacts

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 import random
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,16 +20,21 @@ import pytest
 # Mesa's llvmpipe (EGL rendering) has loaded its own LLVM first.
 from ela.models.clip import ClipConfig, create_clip, save_checkpoint
 from ela.models.prograsp import GroundingFns
+from ela.platform.store import RunStore
 from ela.sim.imdial_sim import generate_imdial_sim, read_scenes
 from ela.sim.sim_user import answer_kind, describe, label, parse_mention, resolve
+from ela.workers.prograsp_eval_actors import EvalConfig
 from ela.workers.prograsp_online import (
+    OnlineConfig,
     box_iou,
     build_episode_scene,
     load_module_factory,
+    non_ambiguous_entry,
     run_online_episode,
     summarize,
 )
-from ela.workers.prograsp_train import ModuleTrainConfig, encode_split, train_module
+from ela.workers.prograsp_online_actors import STAGE, PrograspOnlineEvaluator
+from ela.workers.prograsp_train import FeatureConfig, ModuleTrainConfig, encode_split, train_module
 
 N_RECORDS = 5
 
@@ -188,24 +195,76 @@ def test_ela_grasp_reads_answers_from_stdin(tmp_path, ela_home, monkeypatch, cap
         assert report["lifted"] == report["chosen"] and f"lifted the {report['lifted']}" in text
 
 
-def test_trained_checkpoints_drive_an_episode(tmp_path):
-    """The checkpoint directory of `--modules`: a random CLIP and 1-epoch modules on 2 records."""
-    paths = generate_imdial_sim(tmp_path / "data", {"train": 2, "test-seen": 1}, seed=1, render_images=True)
-    ckpt = tmp_path / "checkpoints"
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> tuple[dict, Path]:
+    """({split: file}, checkpoint folder): a random CLIP and 1-epoch modules on 2 train records."""
+    tmp = tmp_path_factory.mktemp("trained")
+    paths = generate_imdial_sim(tmp / "data", {"train": 2, "test-seen": 2}, seed=1, render_images=True)
+    ckpt = tmp / "checkpoints"
     cfg = ClipConfig()
     save_checkpoint(create_clip(cfg)[0], cfg, ckpt / "clip.pt")
-    encode_split(paths["train"], str(ckpt / "clip.pt"), tmp_path / "train.pt")
+    encode_split(paths["train"], str(ckpt / "clip.pt"), tmp / "train.pt")
     tiny = ModuleTrainConfig(vg_epochs=1, dialog_epochs=1, d_model=32, vg_hidden=32)
     for module in ("vg", "qgen", "aint"):
-        train_module(module, tiny, paths["train"], str(tmp_path / "train.pt"), str(ckpt / "clip.pt"),
+        train_module(module, tiny, paths["train"], str(tmp / "train.pt"), str(ckpt / "clip.pt"),
                      str(ckpt / f"{module}.pt"))  # fmt: skip
+    return paths, ckpt
+
+
+def test_trained_checkpoints_drive_an_episode(trained):
+    """The checkpoint directory of `--modules`, its crops encoded as the modules were trained."""
+    paths, ckpt = trained
     factory = load_module_factory(str(ckpt))
     meta = next(iter(read_scenes(paths["test-seen"]).values()))
     scene, arm = build_episode_scene(meta)
     rgb = scene.render()[0]
     boxes = [tuple(float(v) for v in o["box"]) for o in meta["graph"]["objects"] if o["box"]]
-    vg, qgen, aint = factory(rgb, boxes)
-    r = run_online_episode(meta, "prograsp", vg, qgen, aint, T=1, rng=0, scene=(scene, arm))
+    with warnings.catch_warnings():  # proposal_features carries the colour descriptor VG reads
+        warnings.filterwarnings("error", message="proposal features without 'colour'")
+        vg, qgen, aint = factory(rgb, boxes)
+        r = run_online_episode(meta, "prograsp", vg, qgen, aint, T=1, rng=0, scene=(scene, arm))
     scene.close()
     assert r["questions"] == 1 and isinstance(r["dialog"][1], str) and r["dialog"][1]
     assert tuple(r["chosen_box"]) in boxes
+
+
+def test_non_ambiguous_entry_leaves_the_target_alone(scenes):
+    meta = scenes[0]
+    old = meta["graph"]["objects"]
+    entry = non_ambiguous_entry(meta)
+    new = entry["graph"]["objects"]
+    target = new[entry["target_id"]]
+    assert entry["candidate_ids"] == [entry["target_id"]] and entry["id"] == f"{meta['id']}-single"
+    assert len(new) == len(old) - (len(meta["candidate_ids"]) - 1) and target["box"] is not None
+    was = old[meta["target_id"]]
+    assert (target["category"], target["color"]) == (was["category"], was["color"])
+    dropped = {(old[i]["category"], old[i]["color"]) for i in meta["candidate_ids"]} - {
+        (was["category"], was["color"])
+    }
+    assert not dropped & {(o["category"], o["color"]) for o in new}
+    vg, qgen, aint = stand_in_modules(entry)  # one candidate: even SilentGrasp finds it
+    r = run_online_episode(entry, "silent", vg, qgen, aint)
+    assert not r["ambiguous"] and r["n_candidates"] == 1 and r["discovered"]
+    assert summarize([r])["non_ambiguous"]["episodes"] == 1 and summarize([r])["ambiguous"]["episodes"] == 0
+
+
+def test_online_actor_runs_every_method_on_the_same_scene_once(trained, ela_home):
+    paths, ckpt = trained
+    store = RunStore("online-test")
+    ids = sorted(read_scenes(paths["test-seen"]))
+    ev = PrograspOnlineEvaluator(store, *(str(ckpt / f"{m}.pt") for m in ("clip", "vg", "qgen", "aint")),
+                                 EvalConfig(), FeatureConfig(), OnlineConfig())  # fmt: skip
+    assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 3
+    assert ev.run_scene(1, paths["test-seen"], ids[1], True, 2, 0.9)["episodes"] == 3
+    assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 0  # done: skipped
+    rows = list(store.iter_jsonl(STAGE))
+    assert [(r["index"], r["method"]) for r in rows] == [
+        (i, m) for i in (0, 1) for m in ("silent", "literal", "prograsp")
+    ]
+    assert [r["ambiguous"] for r in rows] == [True] * 3 + [False] * 3
+    assert [r["questions"] for r in rows] == [0, 2, 2] * 2
+    for k in (0, 3):  # the same seeds: the dialog does not depend on λ, only the choice does
+        assert rows[k + 1]["dialog"] == rows[k + 2]["dialog"]
+        assert rows[k]["source"] == ids[k // 3] and rows[k]["id"].startswith(ids[k // 3])
+    for r in rows:
+        assert r["grasp_success"] <= r["discovered"]  # success lifts the target: the box found it

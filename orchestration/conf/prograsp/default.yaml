@@ -3,3 +3,4 @@ sizes: {train: 200, val: 50, test_seen: 50, test_unseen: 50, test_cluttered: 50}
 train: {vg_epochs: 30, dialog_epochs: 12}
 eval: {rounds: 3}
 shard_size: 10
+online: {episodes: 50, non_ambiguous: 0.4}  # Table 4.5 on every test-seen scene, 40% reduced to one candidate

@@ -6,3 +6,4 @@ eval: {rounds: 3}
 lam: 0.9
 sweep_lams: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 actors: 4
+online: {episodes: 100, non_ambiguous: 0.4}  # §4.5.2: 100 test-seen scenes, 60 ambiguous / 40 non-ambiguous

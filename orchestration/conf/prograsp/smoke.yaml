@@ -5,3 +5,4 @@ train: {vg_epochs: 4, dialog_epochs: 2, d_model: 32, n_heads: 2, enc_layers: 1, 
 eval: {rounds: 3, sampling: {max_len: 10}}
 sweep_lams: [0.0, 0.5, 0.9, 1.0]
 shard_size: 4
+online: {episodes: 2, non_ambiguous: 0.5}  # one ambiguous and one non-ambiguous scene, three methods each
