@@ -9,7 +9,8 @@ docstring says why), and trained with the contrastive imitation loss of eq. 5.4.
 The backbone is any open_clip architecture built by :func:`ela.models.clip.create_clip`; weights come
 from an open_clip tag, a local checkpoint or nowhere. The CLIP-RT-Action ablation (§5.4.4) only
 changes the text of each action: ``action_text="opaque"`` encodes "action 17" instead of language.
-Checkpoints hold the weights and both configs and load with ``torch.load(weights_only=True)``.
+Checkpoints hold the weights and both configs and load with ``torch.load(weights_only=True)``;
+:func:`cliprt_from_checkpoint` starts a new run from one (every weight, the logit scale and the bias).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from torch import nn
 
 from ela.models.clip import (
     ClipConfig,
+    _diff_keys,
     create_clip,
     image_mean_std,
     image_size_of,
@@ -272,6 +274,44 @@ def read_cliprt(path: str | Path) -> dict:
 def config_from_dict(data: dict) -> CLIPRTConfig:
     """Rebuild a CLIPRTConfig from its ``asdict`` form (as stored in checkpoints)."""
     return CLIPRTConfig(**{**data, "clip": ClipConfig(**data["clip"])})
+
+
+def check_fits(cfg: CLIPRTConfig, path: str | Path) -> dict:
+    """The payload of the CLIP-RT checkpoint at ``path``, checked to fit ``cfg``: the same open_clip
+    model config (architecture, image size, context length) and the same ``action_text``.
+
+    Raises FileNotFoundError for a missing file and ValueError (naming the file and what differs)
+    for another format, another architecture or another action text.
+    """
+    payload = read_cliprt(path)
+    saved = config_from_dict(payload["cliprt_config"])
+    expected = model_config_of(cfg.clip)
+    if payload["model_cfg"] != expected:
+        diff = sorted(_diff_keys(payload["model_cfg"], expected))
+        raise ValueError(
+            f"CLIP-RT checkpoint {str(path)!r} was built for {saved.clip.name!r} (image_size="
+            f"{saved.clip.image_size}), which differs from ClipConfig.name={cfg.clip.name!r} "
+            f"(image_size={cfg.clip.image_size}) at {diff}"
+        )
+    if saved.action_text != cfg.action_text:
+        raise ValueError(
+            f"CLIP-RT checkpoint {str(path)!r} was trained with action_text={saved.action_text!r}, "
+            f"but CLIPRTConfig.action_text={cfg.action_text!r}"
+        )
+    return payload
+
+
+def cliprt_from_checkpoint(cfg: CLIPRTConfig, path: str | Path) -> CLIPRT:
+    """A CLIPRT built as ``cfg`` holding every weight of the checkpoint at ``path``, its logit scale
+    and bias included (``cfg.clip.pretrained`` is not loaded: the file has the weights). Checked by
+    :func:`check_fits`; the model is on ``cfg.clip.device``."""
+    payload = check_fits(cfg, path)
+    model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="")))
+    try:
+        model.load_state_dict(payload["state_dict"], strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"CLIP-RT checkpoint {str(path)!r} does not fit CLIPRTConfig: {e}") from None
+    return model
 
 
 def load_cliprt(path: str | Path, device: str = "cpu") -> CLIPRT:

@@ -6,19 +6,21 @@
 
 Stages: collect teleoperated demonstrations of the study's tasks (or read ``dataset=<index>``) → STD
 augments each (3 extra trajectories) → broad pretraining data from the Common tasks (7-D actions
-converted to language) → pretrain CLIP-RT → for each variant, finetune and evaluate in closed loop:
+converted to language) → pretrain CLIP-RT (``pretrain``) and, for CLIP-RT-Action, pretrain it on the
+same data with opaque supervision (``pretrain_action``) → for each variant, finetune from its
+pretraining checkpoint (every weight, the logit scale and bias) and evaluate in closed loop:
 
     cliprt          pretrained, finetuned on teleoperation + STD data
-    cliprt_action   the same with actions as opaque tokens ("action 17")
-    cliprt_passive  the same without STD (teleoperation only)
-    cliprt_zero     pretraining only
-    bc              the same encoders with a classifier head over the 50 ids (models/cliprt_bc.py)
+    cliprt_action   the same with actions as opaque tokens ("action 17"), in pretraining too
+    cliprt_passive  the same as cliprt without STD (teleoperation only)
+    cliprt_zero     pretraining only (the pretrain checkpoint itself)
+    bc              the pretrained encoders with a classifier head over the 50 ids (models/cliprt_bc.py)
 
 Each stage and each variant is an MLflow run nested under the study's run; a variant logs
 ``success/<family>/<task>``, ``success/common``, ``success/novel``, ``control_hz`` and its training
 curves (``train/*`` per epoch). The study's run gets the Fig. 5.26 chart and the summary table.
 State lives in the run store's ``state.json``; ``resume=<run_id>`` continues after the last finished
-stage. Finetuning starts from the pretrained backbone (its logit scale and bias restart at their init).
+stage. A pretraining stage runs only when a chosen variant starts from it.
 """
 
 from __future__ import annotations
@@ -47,6 +49,14 @@ class Variant:
     finetune: bool = True  # False: evaluate the pretrained model as is (CLIP-RT-Zero)
     std: bool = True  # finetune on STD data too (False: CLIP-RT-Passive)
 
+    @property
+    def pretrain_stage(self) -> str:
+        """The pretraining stage this variant starts from: the one with its own action text."""
+        return PRETRAIN_STAGES[self.action_text]
+
+
+PRETRAIN_STAGES = {"language": "pretrain", "opaque": "pretrain_action"}  # action_text -> its stage
+
 
 VARIANTS = {
     "cliprt": Variant("cliprt"),
@@ -74,7 +84,7 @@ class CliprtAblationConfig:
     pretrain_actors: int = 2  # actors writing the broad data
     model: CLIPRTConfig = field(default_factory=CLIPRTConfig)  # the CLIP-RT model (backbone, action text)
     pretrain_learner: LearnerConfig = field(default_factory=LearnerConfig)  # pretraining on broad data
-    learner: LearnerConfig = field(default_factory=LearnerConfig)  # finetuning on in-domain data
+    learner: LearnerConfig = field(default_factory=LearnerConfig)  # finetuning (init_checkpoint: per variant)
     bc: BCTrainConfig = field(default_factory=BCTrainConfig)  # the BC head's training loop
     eval: EvalConfig = field(default_factory=EvalConfig)  # closed-loop trials (tasks follow `tasks`)
     bus: BusConfig = field(default_factory=BusConfig)  # the driver's zenoh session (the hub)
@@ -181,7 +191,10 @@ class CliprtStudy:
         needs_std = any(VARIANTS[v].std and VARIANTS[v].finetune for v in cfg.variants)
         std = self.stage("std", lambda: self.augment(demos["index"])) if needs_std else {}
         self.stage("pretrain_data", self.pretrain_data)
-        pretrained = self.stage("pretrain", self.pretrain_model)
+        pretrained = {}
+        for text, stage in PRETRAIN_STAGES.items():
+            if any(VARIANTS[v].action_text == text for v in cfg.variants):
+                pretrained[stage] = self.stage(stage, lambda t=text, s=stage: self.pretrain_model(t, s))
         results = {}
         for name in cfg.variants:
             results[name] = self.stage(name, lambda name=name: self.variant(name, demos, std, pretrained))
@@ -236,25 +249,26 @@ class CliprtStudy:
 
         return read_sample_shards(self.store, "pretrain_data", list(range(len(self.cfg.pretrain.tasks))))
 
-    def pretrain_model(self) -> dict:
-        """CLIP-RT pretrained on the broad data; also its backbone alone, to finetune from."""
+    def pretrain_model(self, action_text: str, name: str) -> dict:
+        """CLIP-RT pretrained on the broad data with ``action_text`` supervision (opaque: "action 17"
+        for the converted actions); with language, also its backbone alone, for BC to start from."""
         from ela.models.clip import save_checkpoint
         from ela.models.cliprt_model import load_cliprt
         from ela.orchestration.pretrain_clip_cmd import resolve_clip
         from ela.sim.actions import Vocabulary
         from ela.workers.cliprt_learner import train_cliprt
 
-        learner = replace(
-            self.cfg.pretrain_learner, storage_path=self.store.path("ray_train"), name="pretrain"
-        )
-        out = self.store.path("checkpoints", "pretrain.pt")
-        model_cfg = replace(self.cfg.model, clip=resolve_clip(self.cfg.model.clip))  # "ela-sim" -> its file
+        learner = replace(self.cfg.pretrain_learner, storage_path=self.store.path("ray_train"), name=name)
+        out = self.store.path("checkpoints", f"{name}.pt")
+        clip = resolve_clip(self.cfg.model.clip)  # "ela-sim" -> its file
+        model_cfg = replace(self.cfg.model, clip=clip, action_text=action_text)
         result = train_cliprt(self._broad(), Vocabulary.default().texts, model_cfg, learner, out_path=out)
-        model = load_cliprt(result.checkpoint)
-        backbone = self.store.path("checkpoints", "pretrain-backbone.pt")
-        save_checkpoint(model.clip, model.cfg.clip, backbone, meta={"from": result.checkpoint})
-        return {"checkpoint": result.checkpoint, "backbone": backbone, "history": result.history,
-                **_scalars(result.metrics)}  # fmt: skip
+        done = {"checkpoint": result.checkpoint, "history": result.history, **_scalars(result.metrics)}
+        if action_text == "language":
+            model = load_cliprt(result.checkpoint)
+            done["backbone"] = self.store.path("checkpoints", f"{name}-backbone.pt")
+            save_checkpoint(model.clip, model.cfg.clip, done["backbone"], meta={"from": result.checkpoint})
+        return done
 
     def finetune_samples(self, demos: dict, std: dict, with_std: bool) -> list[dict]:
         from ela.workers.collect import load_dataset
@@ -264,21 +278,22 @@ class CliprtStudy:
             samples += load_dataset(std["index"], images="ref")
         return samples
 
-    def variant(self, name: str, demos: dict, std: dict, pretrained: dict) -> dict:
-        """Finetune (unless Zero) and evaluate one variant; its metrics and the curves."""
+    def variant(self, name: str, demos: dict, std: dict, pretrained: dict[str, dict]) -> dict:
+        """Finetune (unless Zero) from the variant's pretraining stage and evaluate; metrics and curves."""
         from ela.workers.sim_evaluator import evaluate
 
         spec, cfg = VARIANTS[name], self.cfg
-        checkpoint, history = pretrained["checkpoint"], []
+        base = pretrained[spec.pretrain_stage]
+        checkpoint, history = base["checkpoint"], []
         if spec.finetune:
             samples = self.finetune_samples(demos, std, spec.std)
-            clip = replace(cfg.model.clip, pretrained=pretrained["backbone"])
-            model = replace(cfg.model, clip=clip, action_text=spec.action_text)
+            model = replace(cfg.model, action_text=spec.action_text)
             out = self.store.path("checkpoints", f"{name}.pt")
-            if spec.kind == "bc":
+            if spec.kind == "bc":  # a new head on the pretrained encoders
+                model = replace(model, clip=replace(cfg.model.clip, pretrained=base["backbone"]))
                 checkpoint, history = out, self.train_bc(samples, model, out)
-            else:
-                checkpoint, history = self.train_cliprt(samples, model, name, out)
+            else:  # every weight of the pretrained CLIP-RT, its logit scale and bias included
+                checkpoint, history = self.train_cliprt(samples, model, name, out, base["checkpoint"])
         bus = BusConfig.join(self.hub) if self.hub else None
         eval_cfg = replace(cfg.eval, telemetry=bool(self.hub))
         record = self.store.path("eval", name) if cfg.eval.record else None
@@ -286,13 +301,16 @@ class CliprtStudy:
         self.store.write_jsonl(f"trials/{name}", 0, trials)
         common, novel = (metrics.get(f"success/{f}", float("nan")) for f in ("common", "novel"))
         self.say(f"{name}: common {common:.2f} novel {novel:.2f} {metrics['control_hz']:.1f} Hz")
-        return {"checkpoint": str(checkpoint), "history": history, **metrics}
+        return {"checkpoint": str(checkpoint), "from": base["checkpoint"], "history": history, **metrics}
 
-    def train_cliprt(self, samples: list[dict], model: CLIPRTConfig, name: str, out: str) -> tuple[str, list]:
+    def train_cliprt(
+        self, samples: list[dict], model: CLIPRTConfig, name: str, out: str, init: str
+    ) -> tuple[str, list]:
         from ela.sim.actions import Vocabulary
         from ela.workers.cliprt_learner import train_cliprt
 
-        learner = replace(self.cfg.learner, storage_path=self.store.path("ray_train"), name=name)
+        ray_train = self.store.path("ray_train")
+        learner = replace(self.cfg.learner, storage_path=ray_train, name=name, init_checkpoint=init)
         result = train_cliprt(samples, Vocabulary.default().texts, model, learner, out_path=out)
         return result.checkpoint, result.history
 

@@ -8,7 +8,8 @@ supervision, action_id).
 CPU, DDP through ``ray.train.torch.prepare_model``), reports loss and held-out accuracy per epoch with
 a checkpoint, stops on a non-finite loss keeping the last good checkpoint, and copies the final
 checkpoint to a given path. A run started again with the same ``storage_path`` and ``name`` resumes
-from its last checkpoint (Ray Train restores it).
+from its last checkpoint (Ray Train restores it). ``LearnerConfig.init_checkpoint`` starts a run from
+an earlier CLIP-RT checkpoint (finetuning from pretraining), its logit scale and bias included.
 """
 
 from __future__ import annotations
@@ -16,14 +17,22 @@ from __future__ import annotations
 import shutil
 import tempfile
 import uuid
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, config_from_dict, save_cliprt, state_hash
+from ela.models.cliprt_model import (
+    CLIPRT,
+    CLIPRTConfig,
+    check_fits,
+    cliprt_from_checkpoint,
+    config_from_dict,
+    save_cliprt,
+    state_hash,
+)
 from ela.platform.home import ela_home
 from ela.workers.cliprt_samples import ImageLoader, as_samples, check_samples, collate, split_heldout
 
@@ -48,9 +57,19 @@ class LearnerConfig:
     keep_checkpoints: int = 2  # Ray Train checkpoints kept (the latest ones)
     eval_batch_size: int = 64  # held-out steps per forward pass
     seed: int = 0  # model init, shuffling and the held-out split
+    init_checkpoint: str = ""  # a CLIP-RT checkpoint to start from (all weights, logit scale and bias;
+    # the backbone's `pretrained` is then not loaded); "" = the model config's backbone
 
 
 # --- the plain learner ---------------------------------------------------------------------------------
+
+
+def build_model(model_cfg: CLIPRTConfig, cfg: LearnerConfig) -> CLIPRT:
+    """The model a run starts from: the CLIP-RT checkpoint ``cfg.init_checkpoint`` (its weights,
+    logit scale and bias; it must fit ``model_cfg``), else ``model_cfg`` built fresh."""
+    if cfg.init_checkpoint:
+        return cliprt_from_checkpoint(model_cfg, cfg.init_checkpoint)
+    return CLIPRT(model_cfg)
 
 
 def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
@@ -270,7 +289,7 @@ def train_loop_per_worker(config: dict) -> None:
     device = ray.train.torch.get_device()
     model_cfg.clip.device = str(device)
     torch.manual_seed(cfg.seed)  # the same init everywhere; DDP also broadcasts rank 0's weights
-    model = CLIPRT(model_cfg)
+    model = build_model(model_cfg, cfg)
     learner = CliprtLearner(model, cfg, rank=rank, world=world, all_reduce=_reducer(world, device))
     start, history = _resume(model, learner)
     learner.train_module = ray.train.torch.prepare_model(model, move_to_device=False)
@@ -285,7 +304,7 @@ def train_loop_per_worker(config: dict) -> None:
             stopped = str(e)
             break
         metrics.update(
-            epoch=epoch + 1, logit_scale=float(model.logit_scale), logit_bias=float(model.logit_bias)
+            epoch=epoch + 1, logit_scale=model.logit_scale.item(), logit_bias=model.logit_bias.item()
         )
         if heldout:
             metrics.update(learner.evaluate(heldout, texts, ids))
@@ -327,6 +346,15 @@ def validate_backbone(model_cfg: CLIPRTConfig) -> None:
         )
 
 
+def check_init_checkpoint(model_cfg: CLIPRTConfig, path: str) -> None:
+    """Fail before training when ``LearnerConfig.init_checkpoint`` is missing, not a CLIP-RT
+    checkpoint, or of another architecture or action text than ``model_cfg``."""
+    try:
+        check_fits(model_cfg, path)
+    except (FileNotFoundError, ValueError) as e:
+        raise type(e)(f"LearnerConfig.init_checkpoint={path!r}: {e}") from None
+
+
 def train_cliprt(
     samples: Any,
     action_texts: list[str],
@@ -342,7 +370,8 @@ def train_cliprt(
     here: keep images as shard paths so the rows stay small). ``action_texts``/``action_ids``: the
     K vocabulary actions the held-out accuracy picks from (ids default to 0..K-1). ``heldout``:
     held-out samples; None splits ``cfg.heldout_fraction`` of the episodes off ``samples``.
-    ``out_path``: where the final checkpoint is copied. Ray must be initialized (or starts locally).
+    ``out_path``: where the final checkpoint is copied. ``cfg.init_checkpoint``: a CLIP-RT checkpoint
+    to start from, checked against ``model_cfg`` here. Ray must be initialized (or starts locally).
     """
     import ray
     from ray.train import CheckpointConfig, FailureConfig, RunConfig, ScalingConfig
@@ -362,6 +391,9 @@ def train_cliprt(
         raise ValueError(
             f"samples: {len(samples)} training samples, fewer than LearnerConfig.batch_size={cfg.batch_size}"
         )
+    if cfg.init_checkpoint:  # the file holds every weight: check it, and load no backbone
+        check_init_checkpoint(model_cfg, cfg.init_checkpoint)
+        model_cfg = replace(model_cfg, clip=replace(model_cfg.clip, pretrained=""))
     validate_backbone(model_cfg)
     storage = Path(cfg.storage_path or ela_home() / "ray_train").resolve()
     name = cfg.name or f"cliprt-{uuid.uuid4().hex[:8]}"

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
+from ela.models.cliprt_model import read_cliprt
 from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
 from ela.orchestration.cliprt_report import success_chart, summary_table, task_order
 from ela.platform.store import RunStore
@@ -107,7 +108,7 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
     assert len(parents) == 1 and parents[0].info.status == "FINISHED"
     parent = parents[0].info.run_id
     children = {r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent}
-    assert {"collect", "std", "pretrain_data", "pretrain", *VARIANTS} <= set(children)
+    assert {"collect", "std", "pretrain_data", "pretrain", "pretrain_action", *VARIANTS} <= set(children)
     for name in VARIANTS:
         m = children[name].data.metrics
         assert {
@@ -134,11 +135,21 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
     assert passive["trials"] == 4
     state = store.read_json("state.json")
     assert state["std"]["samples"] > 0 and state["collect"]["episodes"] == 4
+    # Each CLIP-RT variant starts from its own pretraining (CLIP-RT-Action's with opaque tokens), as a
+    # whole: weights, logit scale and bias; Zero is the pretrain checkpoint itself.
+    assert state["cliprt_zero"]["checkpoint"] == state["pretrain"]["checkpoint"]
+    for name, stage, text in [("cliprt", "pretrain", "language"), ("cliprt_passive", "pretrain", "language"),
+                              ("cliprt_action", "pretrain_action", "opaque")]:  # fmt: skip
+        assert state[name]["from"] == state[stage]["checkpoint"]
+        finetuned = read_cliprt(state[name]["checkpoint"])
+        assert finetuned["meta"]["learner"]["init_checkpoint"] == state[stage]["checkpoint"]
+        assert finetuned["cliprt_config"]["action_text"] == read_cliprt(state[stage]["checkpoint"])[
+            "cliprt_config"]["action_text"] == text  # fmt: skip
 
 
 @pytest.mark.slow
 def test_a_resumed_study_skips_its_finished_stages(ela_home, ray_local, capsys):
-    args = ["preset=smoke", "telemetry=false", "variants=[cliprt_zero]", "eval.trials=1"]
+    args = ["preset=smoke", "telemetry=false", "variants=[cliprt_zero,cliprt_action]", "eval.trials=1"]
     assert main(args) == 0
     client = MlflowClient()
     exp = client.get_experiment_by_name("cliprt").experiment_id
@@ -146,14 +157,16 @@ def test_a_resumed_study_skips_its_finished_stages(ela_home, ray_local, capsys):
     run_id = parent.info.run_id
     store = RunStore(run_id)
     first = store.read_json("state.json")
-    assert {"collect", "pretrain_data", "pretrain", "cliprt_zero", "report"} <= set(first)
-    assert "std" not in first  # no variant of this study trains on STD data
+    assert {"collect", "std", "pretrain_data", "pretrain", "pretrain_action", "cliprt_zero", "cliprt_action",
+            "report"} <= set(first)  # fmt: skip
     capsys.readouterr()
     assert main([*args, f"resume={run_id}"]) == 0
     out = capsys.readouterr().out
-    assert "pretrain: done earlier, skipped" in out and "cliprt_zero: done earlier, skipped" in out
-    assert store.read_json("state.json")["cliprt_zero"] == first["cliprt_zero"]
+    for stage in ("pretrain", "pretrain_action", "cliprt_zero", "cliprt_action"):
+        assert f"{stage}: done earlier, skipped" in out
+    assert store.read_json("state.json") == first
     runs = client.search_runs([exp])
     assert [r.info.run_id for r in runs if "mlflow.parentRunId" not in r.data.tags] == [run_id]
-    assert sum(r.info.run_name == "pretrain" for r in runs) == 1
+    names = [r.info.run_name for r in runs]
+    assert names.count("pretrain") == names.count("pretrain_action") == 1
     assert client.get_run(run_id).info.status == "FINISHED"

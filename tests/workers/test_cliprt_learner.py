@@ -1,5 +1,6 @@
 """The CLIP-RT learner: the plain loop learns a colour-coded task, and the Ray Train run (1 and 2
-workers, gloo on the CPU) reports per epoch, keeps replicas identical, and survives a NaN loss."""
+workers, gloo on the CPU) reports per epoch, keeps replicas identical, survives a NaN loss, and
+starts from an earlier CLIP-RT checkpoint when told to."""
 
 from __future__ import annotations
 
@@ -10,8 +11,14 @@ import pytest
 import torch
 
 from ela.models.clip import ClipConfig, save_checkpoint
-from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, load_cliprt, state_hash
-from ela.workers.cliprt_learner import CliprtLearner, LearnerConfig, NonFiniteLoss, train_cliprt
+from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, load_cliprt, save_cliprt, state_hash
+from ela.workers.cliprt_learner import (
+    CliprtLearner,
+    LearnerConfig,
+    NonFiniteLoss,
+    build_model,
+    train_cliprt,
+)
 from ela.workers.cliprt_samples import ImageLoader, as_samples, check_samples, split_heldout
 
 TEXTS = ["move arm left", "move arm right", "move arm up", "move arm down"]
@@ -174,3 +181,57 @@ def test_bad_backbone_fails_before_training(tmp_path: Path):
     save_checkpoint(create_clip(ClipConfig(image_size=64))[0], ClipConfig(image_size=64), other)
     with pytest.raises(ValueError, match="other.pt"):
         train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(image_size=SIZE, pretrained=str(other))), cfg)
+
+
+def pretrained_checkpoint(path: Path, cfg: CLIPRTConfig | None = None) -> Path:
+    """A CLIP-RT checkpoint unlike a fresh model: another init seed, logit scale 23 and bias -3.5."""
+    torch.manual_seed(7)
+    model = CLIPRT(cfg or tiny_cfg())
+    with torch.no_grad():
+        model.clip.logit_scale.fill_(np.log(23.0))
+        model.logit_bias_param.fill_(-3.5)
+    return save_cliprt(model, path, meta={"epoch": 3})
+
+
+def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(ray_local, ela_home, tmp_path):
+    path = pretrained_checkpoint(tmp_path / "pretrain.pt")
+    saved = torch.load(path, weights_only=True)["state_dict"]
+    torch.manual_seed(0)  # as the Ray Train worker seeds before building the model
+    fresh = CLIPRT(tiny_cfg())
+    assert fresh.logit_scale.item() == pytest.approx(10.0) and fresh.logit_bias.item() == -10.0
+
+    torch.manual_seed(0)
+    model = build_model(tiny_cfg(), LearnerConfig(init_checkpoint=str(path)))  # before step 0
+    state = model.state_dict()
+    assert set(state) == set(saved) and all(torch.equal(state[k], saved[k]) for k in saved)
+    assert model.logit_scale.item() == pytest.approx(23.0) and model.logit_bias.item() == -3.5
+    assert not torch.equal(fresh.state_dict()["clip.text_projection"], saved["clip.text_projection"])
+
+    # Through Ray Train: at lr 0 a step changes nothing, so the run ends exactly on the checkpoint.
+    cfg = LearnerConfig(epochs=1, lr=0.0, batch_size=16, storage_path=str(tmp_path / "ray"), name="ft",
+                        init_checkpoint=str(path))  # fmt: skip
+    result = train_cliprt(colour_task(32, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
+    assert result.rank_hashes == [state_hash(model)]
+    assert result.history[0]["logit_scale"] == pytest.approx(23.0) and result.history[0]["logit_bias"] == -3.5
+    assert torch.load(result.checkpoint, weights_only=True)["meta"]["learner"]["init_checkpoint"] == str(path)
+
+
+def test_a_bad_init_checkpoint_fails_before_training(tmp_path: Path):
+    from ela.models.clip import create_clip
+
+    def start(path: Path) -> None:
+        cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path), init_checkpoint=str(path))
+        train_cliprt(colour_task(16, 0), TEXTS, tiny_cfg(), cfg)
+
+    with pytest.raises(FileNotFoundError, match=r"LearnerConfig.init_checkpoint=.*missing.pt"):
+        start(tmp_path / "missing.pt")
+    wide = pretrained_checkpoint(tmp_path / "wide.pt", CLIPRTConfig(clip=ClipConfig(image_size=64)))
+    with pytest.raises(ValueError, match=r"init_checkpoint=.*wide.pt.*vision_cfg.image_size=64 \(file\)"):
+        start(wide)
+    opaque = pretrained_checkpoint(tmp_path / "opaque.pt", tiny_cfg(action_text="opaque"))
+    with pytest.raises(ValueError, match=r"init_checkpoint=.*opaque.pt.*action_text='opaque'"):
+        start(opaque)
+    backbone = save_checkpoint(create_clip(ClipConfig(image_size=SIZE))[0], ClipConfig(image_size=SIZE),
+                               tmp_path / "clip.pt")  # fmt: skip
+    with pytest.raises(ValueError, match=r"init_checkpoint=.*clip.pt.*format 'ela-clip/1'"):
+        start(backbone)
