@@ -14,11 +14,11 @@ from ela.models.contrastive import clip_contrastive_loss
 
 @dataclass
 class TrainConfig:
-    epochs: int = 12  # passes over the training pairs
+    epochs: int = 20  # passes over the training pairs
     batch_size: int = 64  # pairs per step (the M of eq. 5.2)
     lr: float = 1e-3  # peak AdamW learning rate
     weight_decay: float = 0.1  # AdamW weight decay on matrices (not on norms, biases, embeddings)
-    warmup_steps: int = 50  # linear warmup, then cosine decay to 0 over the remaining steps
+    warmup_steps: int = 100  # linear warmup, then cosine decay to 0 over the remaining steps
     max_logit_scale: float = 100.0  # clamp on exp(logit_scale), as in CLIP
     shift_pixels: int = 4  # random translation augmentation, pixels at the input size (0 = off)
     seed: int = 0  # shuffling and augmentation

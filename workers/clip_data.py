@@ -26,10 +26,10 @@ EVAL_SEED_OFFSET = 1_000_000  # held-out scenes draw seeds from a disjoint range
 
 @dataclass
 class PairDataConfig:
-    n_train_scenes: int = 600  # rendered training scenes (each: 1 image + up to crops_per_scene crops)
+    n_train_scenes: int = 1200  # rendered training scenes (each: 1 image + up to crops_per_scene crops)
     n_eval_scenes: int = 100  # held-out scenes: retrieval among this many candidates
     captions_per_scene: int = 4  # phrasings kept per scene image; training draws one per epoch
-    crops_per_scene: int = 3  # single-object crops per scene (largest visible objects first)
+    crops_per_scene: int = 4  # single-object crops per scene (largest visible objects first)
     min_crop_px: int = 8  # smallest box side (pixels) worth a crop
     crop_margin: float = 0.35  # extra context around a box, as a fraction of its larger side
     image_size: int = 128  # rendered side and crop side, pixels
