@@ -65,13 +65,11 @@ class DecoderBlock(nn.Module):
         causal = None  # one new query may see every position
         if t_new > 1:
             causal = torch.ones(t_new, t_all, dtype=torch.bool, device=x.device).tril(t_all - t_new)
-        p = self.drop.p if self.training else 0.0
-        x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal, p))))
+        # no dropout on the attention weights: on a CPU it costs a third of a training step
+        x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal))))
         mk, mv = memory_kv
         cq = self.heads(self.q(self.ln2(x)))
-        x = x + self.drop(
-            self.cross_out(self.merge(F.scaled_dot_product_attention(cq, mk, mv, memory_mask, p)))
-        )
+        x = x + self.drop(self.cross_out(self.merge(F.scaled_dot_product_attention(cq, mk, mv, memory_mask))))
         return x + self.drop(self.mlp(self.ln3(x)))
 
 
@@ -103,6 +101,7 @@ class DialogModel(nn.Module, VocabCheckpoint):
         layer = nn.TransformerEncoderLayer(
             d, cfg.n_heads, 4 * d, cfg.dropout, batch_first=True, norm_first=True
         )
+        layer.self_attn.dropout = 0.0  # dropout stays on the residual paths only (see DecoderBlock)
         self.encoder = nn.TransformerEncoder(layer, cfg.enc_layers, enable_nested_tensor=False)
         self.blocks = nn.ModuleList(DecoderBlock(cfg) for _ in range(cfg.dec_layers))
         self.ln_f = nn.LayerNorm(d)

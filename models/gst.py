@@ -7,6 +7,7 @@ regions are a ``[R, D]`` tensor per image (CLIP patch tokens + the global token)
 
 from __future__ import annotations
 
+import random
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -76,6 +77,22 @@ def pad(seqs: Sequence[Sequence[int]], left: bool = False) -> torch.Tensor:
         else:
             out[i, : len(s)] = torch.tensor(s, dtype=torch.long)
     return out
+
+
+def length_batches(
+    lengths: Sequence[int], batch_size: int, rng: random.Random, pool: int = 1
+) -> list[list[int]]:
+    """One epoch of batches (example indices) whose contexts have similar lengths, so that left
+    padding wastes little: shuffle, sort within pools of ``pool`` batches, then shuffle the batches."""
+    order = list(range(len(lengths)))
+    rng.shuffle(order)
+    span = batch_size * pool
+    batches = []
+    for start in range(0, len(order), span):
+        chunk = sorted(order[start : start + span], key=lambda i: lengths[i])
+        batches += [chunk[i : i + batch_size] for i in range(0, len(chunk), batch_size)]
+    rng.shuffle(batches)
+    return batches
 
 
 def collate(examples: Sequence[Example], regions: dict[int, torch.Tensor]):

@@ -34,6 +34,7 @@ class GSTConfig:
     clip_pretrain: bool = True  # use the tiny CLIP pretrained on the sim's pairs (built once, cached)
     dialog: DialogTrainConfig = field(default_factory=DialogTrainConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    student_epochs: int = 0  # passes over gold + silver for each student (0 = dialog.epochs)
     iterations: int = 3  # GST iterations; each student becomes the next teacher (§3.3)
     gold_fraction: float = 1.0  # share of the gold training dialogs used (low-data regime: 0.01-0.3)
     silver_per_gold: float = 0.0  # > 0: retrieve this many unlabeled images per gold dialog (5 in §3.5.3)

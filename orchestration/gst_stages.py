@@ -236,6 +236,8 @@ class GSTJob:
 
     def train(self, role: str, name: str, silver_stages: tuple[str, ...] = ()) -> dict:
         cfg = dataclasses.replace(self.cfg.dialog, mcr=self.cfg.mcr, seed=self.cfg.seed)
+        if role == "student" and self.cfg.student_epochs:
+            cfg = dataclasses.replace(cfg, epochs=self.cfg.student_epochs)
         path = self.store.path("checkpoints", f"{name}.pt")
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         gold = [{**d, "rounds": [{k: r[k] for k in ("question", "answer")} for r in d["rounds"]]}

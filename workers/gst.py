@@ -20,6 +20,7 @@ from ela.models.gst import (
     collate,
     dialog_examples,
     history_ids,
+    length_batches,
     pad,
     student_loss,
     target_ids,
@@ -43,6 +44,7 @@ class DialogTrainConfig:
     max_target: int = 25  # longest target sequence (§3.4.4)
     seed: int = 0  # initialization and batch order
     threads: int = 1  # torch threads in this process
+    length_buckets: int = 0  # > 0: batch similar context lengths, sorted in pools of this many batches
 
 
 class DialogLearner:
@@ -84,11 +86,10 @@ class DialogLearner:
         gen = torch.Generator().manual_seed(cfg.seed)
         model.train()
         step, losses = 0, []
+        lengths = [len(e.context) for e in examples]
         for epoch in range(cfg.epochs):
-            order = list(range(len(examples)))
-            rng.shuffle(order)
-            for start in range(0, len(order), cfg.batch_size):
-                batch = collate([examples[i] for i in order[start : start + cfg.batch_size]], regions)
+            for rows in length_batches(lengths, cfg.batch_size, rng, max(1, cfg.length_buckets)):
+                batch = collate([examples[i] for i in rows], regions)
                 loss = student_loss(model, batch, self.tok.mask_id, cfg.mcr, cfg.mcr_rate, gen)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"{role}: loss became {loss.item()} at step {step}")

@@ -111,3 +111,19 @@ def test_checkpoint_round_trip(tmp_path):
     assert tok2.vocab == tok.vocab and ckpt["role"] == "teacher"
     regions, context, target = _batch(tok, [1])
     torch.testing.assert_close(back.loss(regions, context, target), model.loss(regions, context, target))
+
+
+def test_length_batches_cover_every_example_once_and_group_similar_lengths():
+    import random
+
+    from ela.models.gst import length_batches
+
+    lengths = [random.Random(i).randrange(5, 200) for i in range(1000)]
+    batches = length_batches(lengths, 32, random.Random(0), pool=10)
+    assert sorted(i for b in batches for i in b) == list(range(1000))
+    assert all(len(b) <= 32 for b in batches)
+    spread = sum(max(lengths[i] for i in b) - min(lengths[i] for i in b) for b in batches) / len(batches)
+    plain = length_batches(lengths, 32, random.Random(0), pool=1)  # a plain shuffle
+    plain_spread = sum(max(lengths[i] for i in b) - min(lengths[i] for i in b) for b in plain) / len(plain)
+    assert spread < 0.25 * plain_spread
+    assert sorted(i for b in plain for i in b) == list(range(1000))
