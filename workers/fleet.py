@@ -52,7 +52,11 @@ def run_fleet(
     total, finished = len(todo), 0
     if not todo:
         return report
-    actors = {slot: make_actor(slot) for slot in range(max(1, min(n_actors, len(todo))))}
+    # an actor the cluster cannot place would hold its shards forever: no more actors than CPUs
+    cpus = int(ray.cluster_resources().get("CPU", n_actors))
+    if n_actors > cpus:
+        log.warning("%d actors asked for, the cluster has %d CPUs: using %d", n_actors, cpus, max(1, cpus))
+    actors = {slot: make_actor(slot) for slot in range(max(1, min(n_actors, cpus, len(todo))))}
     in_flight: dict[Any, tuple[int, int]] = {}  # ref → (shard, actor slot)
     load = dict.fromkeys(actors, 0)
     queue = list(reversed(todo))

@@ -51,3 +51,12 @@ def test_a_killed_actor_is_replaced_and_the_result_is_the_same(ray_local, tmp_pa
     assert list(faulty.iter_jsonl("squares")) == list(clean.iter_jsonl("squares"))
     # no duplicates: 60 records, each x once
     assert sorted(r["x"] for r in faulty.iter_jsonl("squares")) == list(range(60))
+
+
+def test_more_actors_than_cpus_still_finish_every_shard(ray_local, tmp_path):
+    # the local cluster has 2 CPUs: actors beyond them could never be placed and would hold their shards
+    store = RunStore("fleet-wide", home=str(tmp_path))
+    report = run_fleet(lambda slot: SquareWorker.remote(store), "process", range(8), n_actors=6,
+                       is_done=lambda i: store.is_done("squares", i))  # fmt: skip
+    assert sorted(report.results) == list(range(8))
+    assert store.done_indices("squares") == list(range(8))
