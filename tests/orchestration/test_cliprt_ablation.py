@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from jobs import job_env, submit_to_cluster
 from mlflow.tracking import MlflowClient
 
 from ela.models.cliprt_model import read_cliprt
@@ -17,10 +15,6 @@ from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
 from ela.orchestration.cliprt_report import success_chart, summary_table, task_order
 from ela.platform.store import RunStore
 from ela.workers.cliprt_pretrain_data import COMMON_TASKS, read_sample_shards
-
-BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[2]
-ELA = str(BIN / "ela")
 
 
 def test_presets_load_and_tasks_reach_every_stage():
@@ -71,36 +65,13 @@ def test_an_index_pointing_at_missing_episodes_names_them(ela_home, tmp_path, ra
     assert len(parent) == 1 and parent[0].info.status == "FAILED"
 
 
-def _env(home: Path, tmp_path: Path) -> dict[str, str]:
-    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
-    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
-    env["MUJOCO_GL"] = "egl"
-    for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
-        env.pop(key, None)
-    return env
-
-
-def _run(cmd: list[str], env: dict, timeout: float = 900) -> str:
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, f"{cmd} exited {proc.returncode}:\n{out[-5000:]}"
-    return out
-
-
 @pytest.mark.slow
 def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
     home = tmp_path / "home"
-    env = _env(home, tmp_path)
-    _run([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env)
-    try:
-        address = _run([ELA, "cluster", "address"], env).strip()
-        runtime_env = _run([ELA, "cluster", "runtime-env"], env).strip()
-        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
-                  "--runtime-env-json", runtime_env, "--", "python", "orchestration/cliprt_ablation.py",
-                  "preset=smoke", "telemetry=false"]  # fmt: skip
-        log = _run(submit, env)
-    finally:
-        _run([ELA, "cluster", "down"], env)
+    env = job_env(home, tmp_path)
+    log = submit_to_cluster(
+        ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false"], env, timeout=900
+    )
     assert "success per task" in log and "CLIP-RT-Passive" in log
     client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
     runs = client.search_runs([client.get_experiment_by_name("cliprt").experiment_id], max_results=100)

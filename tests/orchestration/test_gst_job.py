@@ -4,37 +4,13 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
+from jobs import BIN, job_env, kill_after_stage, run_ok, submit_to_cluster
 from mlflow.tracking import MlflowClient
 
 from ela.platform.store import RunStore
-
-BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[2]
-ELA = str(BIN / "ela")
-
-
-def _env(home: Path, tmp_path: Path) -> dict[str, str]:
-    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
-    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
-    env["MUJOCO_GL"] = "egl"
-    for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
-        env.pop(key, None)
-    return env
-
-
-def _run(cmd: list[str], env: dict, timeout: float = 600) -> str:
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, f"{cmd} exited {proc.returncode}:\n{out[-5000:]}"
-    return out
 
 
 def _runs(home: Path) -> dict:
@@ -46,17 +22,10 @@ def _runs(home: Path) -> dict:
 @pytest.mark.slow
 def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     home = tmp_path / "home"
-    env = _env(home, tmp_path)
-    _run([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env)
-    try:
-        address = _run([ELA, "cluster", "address"], env).strip()
-        runtime_env = _run([ELA, "cluster", "runtime-env"], env).strip()
-        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
-                  "--runtime-env-json", runtime_env, "--", "python", "orchestration/gst_iter.py",
-                  "preset=smoke", "telemetry=false"]  # fmt: skip
-        log = _run(submit, env)
-    finally:
-        _run([ELA, "cluster", "down"], env)
+    env = job_env(home, tmp_path)
+    log = submit_to_cluster(
+        ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false"], env, timeout=600
+    )
     assert "student-iter1" in log and "NDCG" in log
     client, runs = _runs(home)
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
@@ -92,30 +61,17 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_an_interrupted_job_resumes_in_the_same_run(tmp_path: Path) -> None:
     home = tmp_path / "home"
-    env = _env(home, tmp_path)
+    env = job_env(home, tmp_path)
     cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
-    log_file = open(tmp_path / "first.log", "w")  # noqa: SIM115 (the child writes it while we poll)
-    proc = subprocess.Popen(
-        cmd, cwd=REPO, env=env, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
-    )
-    state_files = []
-    deadline = time.time() + 400
-    while time.time() < deadline and proc.poll() is None:
-        state_files = list((home / "runs").glob("*/state.json")) if (home / "runs").exists() else []
-        if state_files and "teacher" in json.loads(state_files[0].read_text() or "{}"):
-            break
-        time.sleep(0.5)
-    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its in-process Ray die mid-job
-    proc.wait()
-    log_file.close()
-    assert state_files, (tmp_path / "first.log").read_text()[-3000:]
-    run_id = state_files[0].parent.name
-    before = json.loads(state_files[0].read_text())
+    state_file = kill_after_stage(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
+    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
+    run_id = state_file.parent.name
+    before = json.loads(state_file.read_text())
     assert "teacher" in before and "iter1/evaluate" not in before
 
-    log = _run([*cmd, f"resume={run_id}"], env)
+    log = run_ok([*cmd, f"resume={run_id}"], env, timeout=600)
     assert "teacher: done earlier, skipped" in log and "scenes: done earlier, skipped" in log
-    after = json.loads(state_files[0].read_text())
+    after = json.loads(state_file.read_text())
     assert "iter1/evaluate" in after and after["teacher"] == before["teacher"]
     client, runs = _runs(home)
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]

@@ -6,14 +6,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
+from jobs import BIN, job_env, kill_after_stage, run_ok, submit_to_cluster
 from mlflow.tracking import MlflowClient
 from rich.console import Console
 
@@ -32,10 +28,6 @@ from ela.orchestration.prograsp_report import (
 from ela.platform.config import ConfigError
 from ela.platform.store import RunStore
 from ela.workers.prograsp_online import summarize
-
-BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[2]
-ELA = str(BIN / "ela")
 
 A, B, C = [0.0, 0.0, 10.0, 10.0], [20.0, 0.0, 30.0, 10.0], [40.0, 0.0, 50.0, 10.0]
 NEAR_A = [0.0, 0.0, 10.0, 9.0]  # IoU 0.9 with A: counts at 0.5, not at 0.9 (strictly greater)
@@ -123,36 +115,11 @@ def test_online_table_splits_ambiguous_and_non_ambiguous_scenes() -> None:
     assert [c.strip() for c in silent.split("│")[2:5]] == ["100 / 100", "-", "100 / 100"]
 
 
-def _env(home: Path, tmp_path: Path) -> dict[str, str]:
-    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
-    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
-    env["MUJOCO_GL"] = "egl"
-    for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
-        env.pop(key, None)
-    return env
-
-
-def _run(cmd: list[str], env: dict, timeout: float = 900) -> str:
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    out = proc.stdout + proc.stderr
-    assert proc.returncode == 0, f"{cmd} exited {proc.returncode}:\n{out[-5000:]}"
-    return out
-
-
 @pytest.mark.slow
 def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     home = tmp_path / "home"
-    env = _env(home, tmp_path)
-    _run([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env)
-    try:
-        address = _run([ELA, "cluster", "address"], env).strip()
-        runtime_env = _run([ELA, "cluster", "runtime-env"], env).strip()
-        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
-                  "--runtime-env-json", runtime_env, "--", "python", "orchestration/prograsp_eval.py",
-                  "preset=smoke"]  # fmt: skip
-        log = _run(submit, env)
-    finally:
-        _run([ELA, "cluster", "down"], env)
+    env = job_env(home, tmp_path)
+    log = submit_to_cluster(["orchestration/prograsp_eval.py", "preset=smoke"], env, timeout=900)
     assert "Table 4.1" in log and "PROGrasp" in log and "Communicative efficiency" in log
     assert "Online grasping (Table 4.5)" in log
     client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
@@ -211,34 +178,21 @@ def test_an_interrupted_job_resumes_in_the_same_run(tmp_path: Path) -> None:
     """SIGKILL the driver (and its in-process Ray) once the modules are trained, then resume it: the
     finished stages are skipped, the rest finish in the same MLflow run."""
     home = tmp_path / "home"
-    env = _env(home, tmp_path)
+    env = job_env(home, tmp_path)
     cmd = [str(BIN / "python"), "orchestration/prograsp_eval.py", "preset=smoke"]
-    log_file = open(tmp_path / "first.log", "w")  # noqa: SIM115 (the child writes it while we poll)
-    proc = subprocess.Popen(
-        cmd, cwd=REPO, env=env, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True
-    )
-    state_files = []
-    deadline = time.time() + 600
-    while time.time() < deadline and proc.poll() is None:
-        state_files = list((home / "runs").glob("*/state.json")) if (home / "runs").exists() else []
-        if state_files and "train" in json.loads(state_files[0].read_text() or "{}"):
-            break
-        time.sleep(0.5)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    log_file.close()
-    assert state_files, (tmp_path / "first.log").read_text()[-3000:]
-    run_id = state_files[0].parent.name
-    before = json.loads(state_files[0].read_text())
+    state_file = kill_after_stage(cmd, env, home, "train", tmp_path / "first.log", timeout=600)
+    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
+    run_id = state_file.parent.name
+    before = json.loads(state_file.read_text())
     assert "train" in before and "online" not in before
     vg = Path(before["train"]["vg"])
     trained_at = vg.stat().st_mtime_ns
 
-    log = _run([*cmd, f"resume={run_id}"], env)
+    log = run_ok([*cmd, f"resume={run_id}"], env, timeout=900)
     for stage in ("data", "clip", "features", "train"):
         assert f"{stage}: done earlier, skipped" in log
     assert "(resumed)" in log and "Online grasping (Table 4.5)" in log
-    after = json.loads(state_files[0].read_text())
+    after = json.loads(state_file.read_text())
     assert {"evaluate", "eval-val", "sweep", "online"} <= set(after) and after["train"] == before["train"]
     assert vg.stat().st_mtime_ns == trained_at  # the modules were not trained again
     client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")

@@ -4,11 +4,9 @@ Issue 5, §4: a killed actor is replaced and its unfinished shards are done agai
 store's manifest), so the silver data is the same as without the fault.
 """
 
-import random
-
 import pytest
 import ray
-import torch
+from toy_dialogs import toy_world
 
 from ela.models.decoding import SamplingConfig
 from ela.models.text import WordTokenizer
@@ -18,32 +16,15 @@ from ela.workers.gst import DialogLearner, DialogTrainConfig
 from ela.workers.gst_actors import GenerationActor
 
 COLORS = ["red", "green", "blue", "yellow"]
-THINGS = ["mug", "bowl", "apple"]
 STAGE, ROUNDS, SEED = "silver/iter1", 3, 7919
 SHARDS, SHARD_SIZE = 6, 4
-
-
-def _world(n_images: int, seed: int) -> tuple[dict, list[dict]]:
-    """Image i shows one coloured thing per region; its gold dialog asks for each thing's colour."""
-    rng = random.Random(seed)
-    regions, dialogs = {}, []
-    for image_id in range(n_images):
-        colors = [rng.randrange(len(COLORS)) for _ in THINGS]
-        feats = torch.zeros(len(THINGS), len(COLORS) + len(THINGS))
-        for k, c in enumerate(colors):
-            feats[k, c], feats[k, len(COLORS) + k] = 1.0, 1.0
-        regions[image_id] = feats
-        rounds = [{"question": f"what color is the {THINGS[k]} ?", "answer": f"it is {COLORS[c]}"}
-                  for k, c in enumerate(colors)]  # fmt: skip
-        dialogs.append({"image_id": image_id, "caption": "a table with things", "rounds": rounds})
-    return regions, dialogs
 
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory) -> tuple[str, str, dict]:
     """Tiny trained questioner and teacher checkpoints, and the regions of gold + unlabeled images."""
     out = tmp_path_factory.mktemp("gst-fleet")
-    regions, dialogs = _world(16 + SHARDS * SHARD_SIZE, seed=0)
+    regions, dialogs = toy_world(16 + SHARDS * SHARD_SIZE, seed=0, colors=COLORS)
     gold = dialogs[:16]
     texts = [d["caption"] for d in gold] + [t for d in gold for r in d["rounds"] for t in r.values()]
     tok = WordTokenizer.build(texts)

@@ -1,9 +1,7 @@
 """GST's plain roles on a toy visual dialog whose answers are written in the image regions."""
 
-import random
-
 import pytest
-import torch
+from toy_dialogs import toy_world
 
 from ela.models.text import WordTokenizer
 from ela.workers.gst import (
@@ -17,35 +15,13 @@ from ela.workers.gst import (
 )
 
 COLORS = ["red", "green", "blue", "yellow", "white", "black"]
-THINGS = ["mug", "bowl", "apple"]
-
-
-def _world(n_images: int, seed: int):
-    """Image i shows one coloured thing per region; the dialog asks for each thing's colour."""
-    rng = random.Random(seed)
-    regions, dialogs = {}, []
-    for image_id in range(n_images):
-        colors = [rng.randrange(len(COLORS)) for _ in THINGS]
-        feats = torch.zeros(len(THINGS), len(COLORS) + len(THINGS))
-        for k, c in enumerate(colors):
-            feats[k, c] = 1.0
-            feats[k, len(COLORS) + k] = 1.0
-        regions[image_id] = feats
-        rounds = []
-        for k, c in enumerate(colors):
-            truth = f"it is {COLORS[c]}"
-            options = [f"it is {col}" for col in COLORS] + [f"option {j}" for j in range(94)]
-            rng.shuffle(options)
-            rounds.append({"question": f"what color is the {THINGS[k]} ?", "answer": truth,
-                           "options": options, "gt_index": options.index(truth)})  # fmt: skip
-        dialogs.append({"image_id": image_id, "caption": "a table with things", "rounds": rounds})
-    return regions, dialogs
+N_OPTIONS = 100  # answer options per round, as in VisDial
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("gst")
-    regions, dialogs = _world(48, seed=0)
+    regions, dialogs = toy_world(48, seed=0, colors=COLORS, n_options=N_OPTIONS)
     texts = [d["caption"] for d in dialogs] + [t for d in dialogs for r in d["rounds"] for t in r["options"]]
     texts += [r["question"] for d in dialogs for r in d["rounds"]]
     tok = WordTokenizer.build(texts)
@@ -67,7 +43,7 @@ def test_learner_lowers_the_loss_and_writes_a_checkpoint(trained):
 
 def test_evaluator_ranks_the_true_option_first_on_held_out_images(trained):
     out, _, _, _, _, _ = trained
-    regions, dialogs = _world(6, seed=99)
+    regions, dialogs = toy_world(6, seed=99, colors=COLORS, n_options=N_OPTIONS)
     relevance = {d["image_id"]: {"round_id": 1, "relevance": [float(o == d["rounds"][0]["answer"])
                                                               for o in d["rounds"][0]["options"]]}
                  for d in dialogs}  # fmt: skip
