@@ -15,6 +15,10 @@ to the box and encoded by the backbone) and by its box geometry.
   :class:`~ela.models.dialog.DialogModel`, whose "regions" are :func:`region_tokens` (the global
   image token, the crop's global token, a geometry and a colour token, the crop's pooled patches) and
   whose text context is the dialog (Q-gen) or the question alone (A-int: history-independent).
+  A-int also reads a match token (:func:`match_features`): how well the question's CLIP text
+  embedding fits this proposal's crop against the image's other proposals. Whether the question is
+  about r decides the answer, and learning that from word ids alone takes far more dialogs than
+  IM-Dial(-sim) has; the pretrained CLIP's image-text alignment carries it.
   A-int's log-likelihood of an answer is its summed token log-likelihood in nats (no length
   normalization: every candidate scores the same answer, so the length cancels in the argmax).
 
@@ -38,6 +42,8 @@ from ela.models.text import WordTokenizer
 GEOMETRY = 8  # x1, y1, x2, y2, cx, cy, w, h as fractions of the image side
 COLOUR_BINS = 3  # bins per RGB channel of a proposal's colour histogram
 COLOUR = 3 + COLOUR_BINS**3  # mean RGB and the histogram of a proposal's central pixels
+MATCH = 4  # features of A-int's question-to-proposal match token (see match_features)
+MATCH_SCALE = 20.0  # inverse temperature of the match token's softmax over an image's proposals
 
 
 def crop_boxes(image: np.ndarray, boxes: Sequence[Sequence[float]], margin: float = 0.1) -> list[np.ndarray]:
@@ -89,16 +95,42 @@ def pool_patches(patches: np.ndarray, side: int) -> np.ndarray:
     return F.adaptive_avg_pool2d(grid, side).permute(0, 2, 3, 1).reshape(n, side * side, d).numpy()
 
 
+def match_features(crops: np.ndarray, text: np.ndarray, scale: float = MATCH_SCALE) -> np.ndarray:
+    """``[N, MATCH]`` float32: how well one question fits each of an image's proposals, from their
+    L2-normalized CLIP crop embeddings ``crops`` [N, D] and the question's text embedding ``text`` [D]:
+    the cosine, its margin over the best other proposal (0 for a lone proposal), its softmax share
+    over the proposals at inverse temperature ``scale``, and 1 for the best-fitting proposal."""
+    crops, text = np.asarray(crops, dtype=np.float32), np.asarray(text, dtype=np.float32)
+    if crops.ndim != 2 or text.shape != crops.shape[1:]:
+        raise ValueError(
+            f"match_features: expected crops [N, D] and text [D], got {crops.shape} and {text.shape}"
+        )
+    cos = crops @ text
+    n = cos.shape[0]
+    if n > 1:
+        others = np.where(np.eye(n, dtype=bool), -np.inf, cos[None, :]).max(axis=1)
+        margin = cos - others
+    else:
+        margin = np.zeros_like(cos)
+    share = np.exp(scale * (cos - cos.max()))
+    best = (np.arange(n) == np.argmax(cos)).astype(np.float32)
+    return np.stack([cos, margin, share / share.sum(), best], axis=1).astype(np.float32)
+
+
 def region_tokens(image_global: np.ndarray, crop_global: np.ndarray, geometry: np.ndarray,
-                  colour: np.ndarray, crop_patches: np.ndarray) -> np.ndarray:  # fmt: skip
+                  colour: np.ndarray, crop_patches: np.ndarray,
+                  match: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """The DialogModel "regions" of one proposal: ``[4 + P, D]`` float32 = the global image token
     [D], the crop's global token [D], the geometry [8] and the colour descriptor [30], each
-    zero-padded to D, and the crop's patch tokens [P, D]."""
+    zero-padded to D, and the crop's patch tokens [P, D]; with ``match`` [4] (A-int's row of
+    :func:`match_features`) one more zero-padded token after the colour, ``[5 + P, D]``."""
     d = image_global.shape[-1]
     if d < COLOUR:
         raise ValueError(f"region_tokens: the feature width {d} must be at least {COLOUR} to hold the colour")
-    extra = np.zeros((2, d), dtype=np.float32)
+    extra = np.zeros((2 if match is None else 3, d), dtype=np.float32)
     extra[0, :GEOMETRY], extra[1, :COLOUR] = geometry, colour
+    if match is not None:
+        extra[2, :MATCH] = match
     return np.concatenate([image_global[None], crop_global[None], extra, crop_patches]).astype(np.float32)
 
 
@@ -135,6 +167,7 @@ class GroundingConfig:
     hidden: int = 128  # width of the scorer
     max_turns: int = 8  # utterances the bag of words tells apart (ℓ, q1, a1, ...); later ones share
     dropout: float = 0.1  # dropout in the scorer
+    utterance_match: bool = False  # each proposal also reads its utterance_match row [max_turns]
 
 
 class GroundingScorer(nn.Module, VocabCheckpoint):
@@ -149,8 +182,9 @@ class GroundingScorer(nn.Module, VocabCheckpoint):
         self.words = nn.EmbeddingBag(cfg.vocab_size, h, mode="sum", padding_idx=0)
         self.turn = nn.Embedding(cfg.max_turns, h)  # which utterance a word came from
         self.text = nn.Sequential(nn.Linear(cfg.feature_dim + h, h), nn.GELU(), nn.Linear(h, h))
+        extra = cfg.max_turns if cfg.utterance_match else 0
         self.region = nn.Sequential(
-            nn.Linear(cfg.feature_dim + GEOMETRY + COLOUR, h), nn.GELU(), nn.Linear(h, h)
+            nn.Linear(cfg.feature_dim + GEOMETRY + COLOUR + extra, h), nn.GELU(), nn.Linear(h, h)
         )
         self.score = nn.Sequential(nn.Linear(3 * h, h), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(h, 1))
 
@@ -164,13 +198,39 @@ class GroundingScorer(nn.Module, VocabCheckpoint):
         return self.text(torch.cat([clip_text, bag], dim=-1))
 
     def forward(self, crops: torch.Tensor, geometry: torch.Tensor, colour: torch.Tensor,
-                clip_text: torch.Tensor, words: torch.Tensor, turns: torch.Tensor):  # fmt: skip
+                clip_text: torch.Tensor, words: torch.Tensor, turns: torch.Tensor,
+                match: torch.Tensor | None = None):  # fmt: skip
         """``crops`` [B, N, D], ``geometry`` [B, N, 8], ``colour`` [B, N, 30], the dialog's
-        ``clip_text`` [B, D] and bag of ``words``/``turns`` [B, L] → logits [B, N] (mask padded
-        proposals outside)."""
+        ``clip_text`` [B, D] and bag of ``words``/``turns`` [B, L], and with ``utterance_match``
+        the proposals' ``match`` [B, N, max_turns] → logits [B, N] (mask padded proposals outside)."""
+        if self.cfg.utterance_match != (match is not None):
+            want = "expects" if self.cfg.utterance_match else "was built without"
+            raise ValueError(f"GroundingScorer: this scorer {want} the utterance match [B, N, max_turns]")
         t = self.encode_dialog(clip_text, words, turns)[:, None].expand(-1, crops.shape[1], -1)
-        r = self.region(torch.cat([crops, geometry, colour], dim=-1))
+        parts = [crops, geometry, colour] + ([match] if match is not None else [])
+        r = self.region(torch.cat(parts, dim=-1))
         return self.score(torch.cat([r, t, r * t], dim=-1)).squeeze(-1)
+
+
+def utterance_match(crops: np.ndarray, texts: np.ndarray, max_turns: int, scale: float = 10.0) -> np.ndarray:
+    """VG's per-utterance grounding cue, ``[N, max_turns]`` float32: for each of an image's proposals,
+    how much better than the image's average proposal its L2-normalized CLIP crop embedding (``crops``
+    [N, D]) fits each utterance's text embedding (``texts`` [U, D], in dialog order): ``scale`` · (cos −
+    mean over the proposals). Utterance k fills column min(k, max_turns − 1) (the most recent of the
+    later ones wins); columns without an utterance are 0.
+
+    The scorer could learn the image-text alignment from IM-Dial(-sim)'s few hundred dialogs only
+    coarsely; the pretrained CLIP brings it, per utterance, so "no, the red can" and the question it
+    answers stay apart instead of blurring into one mean embedding."""
+    crops, texts = (
+        np.asarray(crops, dtype=np.float32),
+        np.asarray(texts, dtype=np.float32).reshape(-1, crops.shape[1]),
+    )
+    cos = crops @ texts.T  # [N, U]
+    out = np.zeros((crops.shape[0], max_turns), dtype=np.float32)
+    for k in range(cos.shape[1]):
+        out[:, min(k, max_turns - 1)] = scale * (cos[:, k] - cos[:, k].mean())
+    return out
 
 
 def turn_ids(tokenizer: WordTokenizer, utterances: Sequence[str]) -> tuple[list[int], list[int]]:

@@ -16,6 +16,7 @@ from rich.table import Table  # noqa: E402
 
 from ela.models.metrics import accuracy_at_iou, iou  # noqa: E402
 from ela.models.prograsp import pragmatic_scores  # noqa: E402
+from ela.sim.sim_user import answer_kind  # noqa: E402
 
 # method -> λ of line 7 (None: not a pragmatic-inference method)
 PRAGMATIC = {"PROGrasp": None, "LiteralGrasp": 0.0, "A-int-only": 1.0}  # PROGrasp's λ is configured
@@ -77,6 +78,29 @@ def split_results(rows: Sequence[dict], T: int, lam: float) -> dict[str, dict[st
             if method in EFFICIENCY:
                 out[method]["questions"] = questions_needed(rows, method, T, lam)
     return out
+
+
+ANSWER_KINDS = ("yes", "no", "which")
+
+
+def answer_shares(rows: Sequence[dict]) -> dict[str, float]:
+    """How the simulated user took the robot's questions on one split: the share (0..1) of answers
+    that say yes, say no, or ask back which object was meant ("which": the question picked out
+    nothing in the scene, so the round told the robot nothing), over every traced round."""
+    kinds = [answer_kind(rnd["answer"]) for row in rows for rnd in row["rounds"]]
+    return {k: float(np.mean([x == k for x in kinds])) if kinds else 0.0 for k in ANSWER_KINDS}
+
+
+def answers_table(answers: dict[str, dict[str, float]]) -> Table:
+    """The user's answers per split: yes / no / which-one in percent (a high "which" means Q-gen's
+    questions do not describe the region they are about)."""
+    table = Table(title="How the simulated user took the questions (share of answers)")
+    table.add_column("split")
+    for kind in ANSWER_KINDS:
+        table.add_column("which one?" if kind == "which" else kind, justify="right")
+    for split, shares in answers.items():
+        table.add_row(split, *[f"{100 * shares[k]:.0f}%" for k in ANSWER_KINDS])
+    return table
 
 
 def sweep(rows: Sequence[dict], lams: Sequence[float], Ts: Sequence[int]) -> dict[str, dict]:

@@ -20,6 +20,8 @@ from rich.console import Console
 from ela.orchestration.prograsp_eval import PrograspEvalConfig
 from ela.orchestration.prograsp_report import (
     accuracy_table,
+    answer_shares,
+    answers_table,
     efficiency_table,
     metric_name,
     online_metrics,
@@ -111,7 +113,8 @@ class PrograspJob:
         online = None
         if self.cfg.online.episodes > 0:
             online = self.stage("online", lambda: self.online(clip, ckpts))["methods"]
-        self.report({s: r["methods"] for s, r in results.items()}, online)
+        answers = {s: r["answers"] for s, r in results.items() if "answers" in r}
+        self.report({s: r["methods"] for s, r in results.items()}, online, answers)
 
     def splits(self) -> list[str]:
         return [s for s in EVAL_SPLITS if self.cfg.sizes.as_splits()[s] > 0]
@@ -211,8 +214,10 @@ class PrograspJob:
         for method, metrics in methods.items():
             with self.tracker.stage(method, {"split": split, "T": self.cfg.eval.rounds}):
                 self.tracker.log_metrics({metric_name(k): v for k, v in metrics.items()})
+        answers = answer_shares(rows)
+        self.tracker.log_metrics({f"answers_{k}": v for k, v in answers.items()})
         self.tracker.log_text(_dialogs_text(rows[:10], self.cfg.lam), f"samples/{split}.txt")
-        return {"records": len(rows), "methods": methods}
+        return {"records": len(rows), "methods": methods, "answers": answers}
 
     def sweep(self) -> dict:
         """Fig. 4.5 on val: Acc@0.9 over λ for T = 1..eval.rounds, with the upper bound per T."""
@@ -272,12 +277,15 @@ class PrograspJob:
             "methods": methods,
         }
 
-    def report(self, results: dict[str, dict], online: dict[str, dict] | None = None) -> None:
+    def report(self, results: dict[str, dict], online: dict[str, dict] | None = None,
+               answers: dict[str, dict] | None = None) -> None:  # fmt: skip
         """Print Tables 4.1, 4.4 and 4.5 (rich) and log them to the job's run with the headline metrics."""
         console = Console(record=True, width=150)
         T, lam = self.cfg.eval.rounds, self.cfg.lam
         console.print(accuracy_table(results, f"Target discovery (Table 4.1): Acc@IoU, T = {T}, λ = {lam}"))
         console.print(efficiency_table(results, T))
+        if answers:
+            console.print(answers_table(answers))
         if online:
             console.print(online_table(online, T, lam))
         self.tracker.log_text(console.export_text(), "report/tables.txt")

@@ -33,12 +33,19 @@ from ela.models.prograsp_modules import (
     pad,
     target_ids,
     turn_ids,
+    utterance_match,
 )
 from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.imdial_sim import read_scenes
 from ela.sim.sim_user import SimUser
-from ela.workers.prograsp_train import clip_dialog_embedding, colour_of, load_features, proposal_tokens
+from ela.workers.prograsp_train import (
+    clip_dialog_embedding,
+    colour_of,
+    load_features,
+    proposal_tokens,
+    question_match,
+)
 
 
 @dataclass
@@ -60,21 +67,31 @@ class PrograspModules:
         self.clip, _, self.clip_tok, _ = load_clip(clip_path)
         self.vg, self.vg_tok, _ = GroundingScorer.from_checkpoint(vg_path)
         self.qgen, self.q_tok, _ = DialogModel.from_checkpoint(qgen_path)
-        self.aint, self.a_tok, _ = DialogModel.from_checkpoint(aint_path)
+        self.aint, self.a_tok, aint_ckpt = DialogModel.from_checkpoint(aint_path)
+        self.aint_match = bool(aint_ckpt.get("match", False))  # A-int trained with the match token
         self._text: dict[str, np.ndarray] = {}
 
     @torch.no_grad()
     def vg_log_probs(self, feat: dict, dialog: list[str]) -> np.ndarray:
         """``[N]`` log P_V(r | I, D) over every proposal of the image."""
-        missing = [u for u in dialog if u not in self._text]
+        texts = np.stack(self.text_embeddings(dialog))
+        text = torch.from_numpy(texts.mean(axis=0))[None]
+        words, turns = turn_ids(self.vg_tok, dialog)
+        region = (feat["crops"][None], feat["geometry"][None], colour_of(feat)[None])
+        match = None
+        if self.vg.cfg.utterance_match:
+            rows = utterance_match(feat["crops"].numpy(), texts, self.vg.cfg.max_turns)
+            match = torch.from_numpy(rows)[None]
+        logits = self.vg(*region, text, pad([words]), pad([turns]), match)
+        return masked_log_softmax(logits, torch.ones_like(logits, dtype=torch.bool))[0].numpy()
+
+    def text_embeddings(self, utterances: list[str]) -> list[np.ndarray]:
+        """The CLIP text embedding [D] of each utterance, computed once per utterance."""
+        missing = [u for u in dict.fromkeys(utterances) if u not in self._text]
         if missing:
             self._text.update(zip(missing, clip_dialog_embedding_rows(self.clip, self.clip_tok, missing),
                                   strict=True))  # fmt: skip
-        text = torch.from_numpy(np.mean([self._text[u] for u in dialog], axis=0))[None]
-        words, turns = turn_ids(self.vg_tok, dialog)
-        region = (feat["crops"][None], feat["geometry"][None], colour_of(feat)[None])
-        logits = self.vg(*region, text, pad([words]), pad([turns]))
-        return masked_log_softmax(logits, torch.ones_like(logits, dtype=torch.bool))[0].numpy()
+        return [self._text[u] for u in utterances]
 
     def grounding(self, feat: dict) -> GroundingFns:
         """VG for one image: ``propose`` (threshold, then top-k) and ``log_prob`` of given boxes."""
@@ -116,7 +133,8 @@ class PrograspModules:
         index = {tuple(float(v) for v in b): i for i, b in enumerate(feat["boxes"].tolist())}
 
         def aint(question, answer, regions):
-            tokens = torch.stack([proposal_tokens(feat, index[tuple(r)]) for r in regions])
+            match = question_match(feat, self.text_embeddings([question])[0]) if self.aint_match else None
+            tokens = torch.stack([proposal_tokens(feat, index[tuple(r)], match) for r in regions])
             context = torch.tensor(dialog_ids(self.a_tok, [question]))
             target = torch.tensor(target_ids(self.a_tok, answer))
             return answer_log_likelihood(self.aint, tokens, context, target).numpy()

@@ -34,11 +34,13 @@ from ela.models.prograsp_modules import (
     dialog_ids,
     dialog_loss,
     grounding_loss,
+    match_features,
     pad,
     pool_patches,
     region_tokens,
     target_ids,
     turn_ids,
+    utterance_match,
 )
 from ela.models.text import WordTokenizer
 from ela.platform.imdial import IMDialRecord, read_split
@@ -52,8 +54,13 @@ class ModuleTrainConfig:
 
     vg_epochs: int = 30  # passes over the (record, dialog prefix) pairs of eq. 4.2
     vg_hidden: int = 128  # width of VG's scorer
+    vg_match: bool = True  # VG reads each utterance's CLIP match to every proposal (utterance_match)
     dialog_epochs: int = 12  # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
     counterfactual: bool = True  # A-int also learns how the sim user answers q_n when r* is another candidate
+    qgen_questions: int = (
+        2  # Q-gen also learns this many simulated questions per proposal of each train scene
+    )
+    aint_match: bool = True  # A-int reads how well q_n's CLIP text fits each proposal (match_features)
     d_model: int = 96  # hidden size of Q-gen's and A-int's encoder-decoder
     n_heads: int = 4  # attention heads
     enc_layers: int = 2  # encoder blocks
@@ -167,11 +174,19 @@ def colour_of(feat: dict) -> torch.Tensor:
     return torch.zeros(feat["boxes"].shape[0], COLOUR)
 
 
-def proposal_tokens(feat: dict, index: int) -> torch.Tensor:
-    """The ``[4 + P, D]`` DialogModel regions of proposal ``index`` (see region_tokens)."""
+def proposal_tokens(feat: dict, index: int, match: np.ndarray | None = None) -> torch.Tensor:
+    """The ``[4 + P, D]`` DialogModel regions of proposal ``index`` (see region_tokens); with
+    ``match`` (the image's ``[N, MATCH]`` :func:`match_features` for one question) ``[5 + P, D]``."""
     parts = (feat["image"], feat["crops"][index], feat["geometry"][index], colour_of(feat)[index],
              feat["patches"][index])  # fmt: skip
-    return torch.from_numpy(region_tokens(*(p.numpy() for p in parts)))
+    row = None if match is None else match[index]
+    return torch.from_numpy(region_tokens(*(p.numpy() for p in parts), match=row))
+
+
+def question_match(feat: dict, question_text: np.ndarray) -> np.ndarray:
+    """A-int's ``[N, MATCH]`` match features of one question's CLIP text embedding over ``feat``'s
+    proposals."""
+    return match_features(feat["crops"].numpy(), question_text)
 
 
 def dialog_texts(records: list[IMDialRecord]) -> list[str]:
@@ -203,7 +218,11 @@ def _optimizer(model: torch.nn.Module, cfg: ModuleTrainConfig) -> torch.optim.Op
 def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) -> tuple[dict, dict]:
     """Eq. 4.2 over every (record, dialog prefix D≤n, R_n); returns (checkpoint, metrics)."""
     clip_model, _, clip_tok, _ = load_clip(clip_path)
-    examples = []  # (record id, words, turns, clip text [D], target indices)
+    gcfg = GroundingConfig(next(iter(feats.values()))["crops"].shape[1], len(tokenizer), cfg.vg_hidden,
+                           utterance_match=cfg.vg_match)  # fmt: skip
+    utterances = sorted({u for r in records for u in dialog_texts([r])})
+    embedded = dict(zip(utterances, encode_texts(clip_model, clip_tok, utterances), strict=True))
+    examples = []  # (record id, words, turns, clip text [D], target indices, match [N, max_turns] | None)
     for r in records:
         feat = feats[r.id]
         dialog = [r.instruction]
@@ -212,10 +231,11 @@ def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) 
             if n:
                 dialog += [r.rounds[n - 1].question, r.rounds[n - 1].answer]
             words, turns = turn_ids(tokenizer, dialog)
-            text = clip_dialog_embedding(clip_model, clip_tok, dialog)
-            examples.append((r.id, words, turns, text, sorted({match_box(feat, b) for b in boxes})))
-    dim = next(iter(feats.values()))["crops"].shape[1]
-    model = GroundingScorer(GroundingConfig(dim, len(tokenizer), cfg.vg_hidden))
+            texts = np.stack([embedded[u] for u in dialog])
+            match = utterance_match(feat["crops"].numpy(), texts, gcfg.max_turns) if cfg.vg_match else None
+            examples.append((r.id, words, turns, texts.mean(axis=0),
+                             sorted({match_box(feat, b) for b in boxes}), match))  # fmt: skip
+    model = GroundingScorer(gcfg)
     opt, rng, losses = _optimizer(model, cfg), random.Random(cfg.seed), []
     for _ in range(cfg.vg_epochs):
         model.train()
@@ -241,13 +261,17 @@ def _vg_batch(model: GroundingScorer, batch: list, feats: dict):
     colour = torch.zeros(len(batch), n, COLOUR)
     mask = torch.zeros(len(batch), n, dtype=torch.bool)
     targets = torch.zeros(len(batch), n)
-    for i, (rid, _, _, _, want) in enumerate(batch):
+    match = torch.zeros(len(batch), n, model.cfg.max_turns) if model.cfg.utterance_match else None
+    for i, (rid, _, _, _, want, rows) in enumerate(batch):
         k = feats[rid]["crops"].shape[0]
         crops[i, :k], geo[i, :k], mask[i, :k] = feats[rid]["crops"], feats[rid]["geometry"], True
         colour[i, :k] = feats[rid]["colour"]
         targets[i, want] = 1.0
+        if match is not None:
+            match[i, :k] = torch.from_numpy(rows)
     text = torch.from_numpy(np.stack([b[3] for b in batch]))
-    logits = model(crops, geo, colour, text, pad([b[1] for b in batch]), pad([b[2] for b in batch]))
+    words, turns = pad([b[1] for b in batch]), pad([b[2] for b in batch])
+    logits = model(crops, geo, colour, text, words, turns, match)
     return logits, mask, targets
 
 
@@ -273,32 +297,73 @@ def counterfactual_rounds(records, feats, scenes: dict, seed: int = 0) -> list[t
     return out
 
 
+def simulated_questions(records, feats, scenes: dict, per_object: int, seed: int = 0) -> list[tuple]:
+    """(record id, proposal index r, history [ℓ], q) for ``per_object`` questions of IM-Dial-sim's
+    simulated questioner about every proposal r of each train scene (eq. 4.3 at round 1).
+
+    A dialog asks about one or two of its candidates, so the train split names most categories a
+    handful of times; Q-gen then learns a language prior ("do you mean the pen?") rather than to
+    describe the region it is given, and the user cannot tell what it asks about. The questioner
+    that wrote the dialogs can ask about any object of the scene."""
+    from ela.sim.intentions import load_intentions
+    from ela.sim.sim_user import SimQuestioner
+
+    table, out = load_intentions(), []
+    for r in records:
+        feat, meta = feats[r.id], scenes[r.id]
+        verb = table.get(meta["intention"]).verb if meta.get("intention") else None
+        for k, obj in enumerate(int(i) for i in feat["object_ids"]):
+            for n in range(per_object):
+                rng = random.Random(f"{seed}:{r.id}:{obj}:{n}")
+                question, _ = SimQuestioner(meta["graph"], rng, verb).ask([obj])
+                out.append((r.id, k, [r.instruction], question))
+    return out
+
+
 def dialog_examples(role: str, records, feats, tokenizer, extra: list | None = None) -> list[tuple]:
-    """(record id, proposal index, context ids, target ids) of eq. 4.3 (``qgen``: the history and
-    the asked region r_n^q → q_n) or eq. 4.4 (``aint``: the target r* and q_n → a_n, plus the
-    ``extra`` (record id, r, q, a) rounds of :func:`counterfactual_rounds`)."""
-    out = [(rid, k, dialog_ids(tokenizer, [q]), target_ids(tokenizer, a)) for rid, k, q, a in extra or ()]
+    """(record id, proposal index, context ids, target ids, question) of eq. 4.3 (``qgen``: the
+    history and the asked region r_n^q → q_n, plus the ``extra`` (record id, r, history, q) of
+    :func:`simulated_questions`; question None) or eq. 4.4 (``aint``: the target r* and q_n → a_n,
+    plus the ``extra`` (record id, r, q, a) rounds of :func:`counterfactual_rounds`; question q_n,
+    the text A-int reads)."""
+    if role == "qgen":
+        out = [
+            (rid, k, dialog_ids(tokenizer, h), target_ids(tokenizer, q), None) for rid, k, h, q in extra or ()
+        ]
+    else:
+        out = [
+            (rid, k, dialog_ids(tokenizer, [q]), target_ids(tokenizer, a), q) for rid, k, q, a in extra or ()
+        ]
     for r in records:
         feat, history = feats[r.id], [r.instruction]
         for qa in r.rounds:
             if role == "qgen" and qa.region is not None:
                 out.append((r.id, match_box(feat, qa.region), dialog_ids(tokenizer, history),
-                            target_ids(tokenizer, qa.question)))  # fmt: skip
+                            target_ids(tokenizer, qa.question), None))  # fmt: skip
             elif role == "aint":
                 out.append((r.id, match_box(feat, r.target), dialog_ids(tokenizer, [qa.question]),
-                            target_ids(tokenizer, qa.answer)))  # fmt: skip
+                            target_ids(tokenizer, qa.answer), qa.question))  # fmt: skip
             history += [qa.question, qa.answer]
     return out
 
 
 def train_dialog(
-    cfg: ModuleTrainConfig, role: str, records, feats, tokenizer, extra=None
+    cfg: ModuleTrainConfig, role: str, records, feats, tokenizer, extra=None, question_text=None
 ) -> tuple[dict, dict]:
-    """Q-gen (eq. 4.3) or A-int (eq. 4.4) on the train rounds; returns (checkpoint, metrics)."""
+    """Q-gen (eq. 4.3) or A-int (eq. 4.4) on the train rounds; returns (checkpoint, metrics).
+
+    ``question_text`` (A-int only) maps each question to its CLIP text embedding [D]; with it A-int
+    reads the match token of every (proposal, question) pair and its checkpoint says so."""
     examples = dialog_examples(role, records, feats, tokenizer, extra)
     if not examples:
         raise ValueError(f"train {role}: the train split has no question/answer rounds to learn from")
-    tokens = {(rid, k): proposal_tokens(feats[rid], k) for rid, k, _, _ in examples}
+    match = question_text is not None and role == "aint"
+    tokens = {}
+    for rid, k, _, _, q in examples:
+        key = (rid, k, q if match else None)
+        if key not in tokens:
+            rows = question_match(feats[rid], question_text[q]) if match else None
+            tokens[key] = proposal_tokens(feats[rid], k, rows)
     dim = next(iter(tokens.values())).shape[-1]
     mcfg = DialogModelConfig(len(tokenizer), dim, cfg.d_model, cfg.n_heads, cfg.enc_layers, cfg.dec_layers)
     model = DialogModel(mcfg)
@@ -307,7 +372,7 @@ def train_dialog(
         model.train()
         for idx in _batches(len(examples), cfg.batch_size, rng):
             batch = [examples[i] for i in idx]
-            regions = torch.stack([tokens[(b[0], b[1])] for b in batch])
+            regions = torch.stack([tokens[(b[0], b[1], b[4] if match else None)] for b in batch])
             loss = dialog_loss(model, regions, [b[2] for b in batch], [b[3] for b in batch])
             opt.zero_grad()
             loss.backward()
@@ -315,7 +380,7 @@ def train_dialog(
             losses.append(float(loss.detach()))
     model.eval()
     metrics = {"examples": len(examples), "final_loss": float(np.mean(losses[-10:]))}
-    return model.checkpoint(tokenizer, role=role), metrics
+    return model.checkpoint(tokenizer, role=role, match=match), metrics
 
 
 def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features: str, clip_path: str,
@@ -329,16 +394,23 @@ def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features
     start = time.perf_counter()
     _, records = read_split(train_split)
     feats = load_features(features)
+    from ela.sim.imdial_sim import read_scenes
+
     extra = None
     if module == "aint" and cfg.counterfactual:
-        from ela.sim.imdial_sim import read_scenes
-
         extra = counterfactual_rounds(records, feats, read_scenes(train_split), cfg.seed)
-    tokenizer = WordTokenizer.build(dialog_texts(records) + [a for *_, a in extra or ()])
+    if module == "qgen" and cfg.qgen_questions > 0:
+        extra = simulated_questions(records, feats, read_scenes(train_split), cfg.qgen_questions, cfg.seed)
+    tokenizer = WordTokenizer.build(dialog_texts(records) + [text for *_, text in extra or ()])
+    question_text = None
+    if module == "aint" and cfg.aint_match:
+        clip_model, _, clip_tok, _ = load_clip(clip_path)
+        questions = sorted({qa.question for r in records for qa in r.rounds})
+        question_text = dict(zip(questions, encode_texts(clip_model, clip_tok, questions), strict=True))
     if module == "vg":
         ckpt, metrics = train_vg(cfg, records, feats, tokenizer, clip_path)
     else:
-        ckpt, metrics = train_dialog(cfg, module, records, feats, tokenizer, extra)
+        ckpt, metrics = train_dialog(cfg, module, records, feats, tokenizer, extra, question_text)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(ckpt, out.with_name(out.name + ".tmp"))

@@ -11,6 +11,7 @@ from ela.models.prograsp_modules import (
     COLOUR,
     COLOUR_BINS,
     GEOMETRY,
+    MATCH,
     GroundingConfig,
     GroundingScorer,
     answer_log_likelihood,
@@ -20,11 +21,13 @@ from ela.models.prograsp_modules import (
     dialog_ids,
     grounding_loss,
     masked_log_softmax,
+    match_features,
     pad,
     pool_patches,
     region_tokens,
     target_ids,
     turn_ids,
+    utterance_match,
 )
 from ela.models.text import WordTokenizer
 
@@ -64,6 +67,29 @@ def test_region_tokens_stack_image_crop_geometry_colour_and_patches() -> None:
     assert np.allclose(tokens[3, :COLOUR], colour) and not tokens[3, COLOUR:].any()
     with pytest.raises(ValueError, match="at least 30"):
         region_tokens(np.ones(16), np.ones(16), np.arange(GEOMETRY), colour, np.ones((4, 16)))
+    match = np.array([0.5, 0.25, 0.75, 1.0])
+    with_match = region_tokens(np.ones(d), np.full(d, 2.0), np.arange(GEOMETRY), colour, np.full((4, d), 3.0),
+                               match)  # fmt: skip
+    assert with_match.shape == (5 + 4, d)
+    assert np.array_equal(with_match[:4], tokens[:4]) and np.array_equal(with_match[5:], tokens[4:])
+    assert np.allclose(with_match[4, :MATCH], match) and not with_match[4, MATCH:].any()
+
+
+def test_match_features_score_a_question_against_every_proposal() -> None:
+    crops = np.array([[1.0, 0.0], [0.6, 0.8], [0.0, 1.0]])  # unit rows
+    text = np.array([0.8, 0.6])
+    m = match_features(crops, text, scale=10.0)
+    cos = np.array([0.8, 0.96, 0.6])
+    assert m.shape == (3, MATCH)
+    assert np.allclose(m[:, 0], cos)
+    assert np.allclose(m[:, 1], [0.8 - 0.96, 0.96 - 0.8, 0.6 - 0.96])  # margin over the best other
+    share = np.exp(10 * cos) / np.exp(10 * cos).sum()
+    assert np.allclose(m[:, 2], share, atol=1e-6)
+    assert m[:, 3].tolist() == [0.0, 1.0, 0.0]
+    lone = match_features(crops[:1], text)
+    assert np.allclose(lone, [[0.8, 0.0, 1.0, 1.0]])
+    with pytest.raises(ValueError, match="text \\[D\\]"):
+        match_features(crops, np.ones(3))
 
 
 def test_the_colour_descriptor_reads_the_centre_of_the_box() -> None:
@@ -141,6 +167,32 @@ def test_the_grounding_scorer_learns_which_proposal_a_word_names() -> None:
             torch.zeros_like(words),
         )
     assert float((logits.argmax(-1) == want.argmax(-1)).float().mean()) > 0.9
+
+
+def test_utterance_match_centres_each_utterance_over_the_proposals() -> None:
+    crops = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+    texts = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])  # ℓ, q1, a1
+    m = utterance_match(crops, texts, max_turns=2, scale=10.0)
+    assert m.shape == (3, 2)
+    assert np.allclose(m[:, 0], 10 * (np.array([1.0, 0.0, 0.6]) - 1.6 / 3))
+    assert np.allclose(m[:, 1], 10 * (np.array([0.0, 1.0, 0.8]) - 0.6))  # a1 shares the last column
+    assert np.allclose(utterance_match(crops, texts[:1], max_turns=4)[:, 1:], 0.0)  # no utterance: 0
+
+
+def test_a_scorer_built_for_the_utterance_match_needs_it() -> None:
+    torch.manual_seed(0)
+    model = GroundingScorer(GroundingConfig(8, 10, hidden=16, max_turns=3, utterance_match=True)).eval()
+    x = (torch.randn(1, 3, 8), torch.randn(1, 3, GEOMETRY), torch.randn(1, 3, COLOUR), torch.randn(1, 8),
+         pad([[6, 7]]), pad([[0, 0]]))  # fmt: skip
+    match = torch.zeros(1, 3, 3)
+    base = model(*x, match)
+    match[0, 1, 0] = 5.0  # the second proposal fits the instruction best
+    assert base.shape == (1, 3) and not torch.allclose(model(*x, match)[0, 1], base[0, 1])
+    with pytest.raises(ValueError, match="expects the utterance match"):
+        model(*x)
+    plain = GroundingScorer(GroundingConfig(8, 10, hidden=16)).eval()
+    with pytest.raises(ValueError, match="built without"):
+        plain(*x, match)
 
 
 def test_grounding_checkpoint_round_trips(tmp_path) -> None:

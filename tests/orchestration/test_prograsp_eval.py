@@ -17,6 +17,8 @@ from ela.orchestration.prograsp_eval import parse
 from ela.orchestration.prograsp_report import (
     accuracy,
     accuracy_table,
+    answer_shares,
+    answers_table,
     chosen_box,
     online_metrics,
     online_table,
@@ -76,6 +78,19 @@ def test_accuracy_efficiency_and_the_sweep() -> None:
     s = sweep(rows, [0.0, 0.9], [1, 2])
     assert s["acc"] == {1: [0.0, 0.5], 2: [0.5, 0.5]} and s["upper"] == {1: 0.5, 2: 0.5}
     assert accuracy_table({"val": results}, "t").row_count == 7
+
+
+def test_answer_shares_count_what_the_user_made_of_each_question() -> None:
+    rows = _rows()
+    answers = ["yes please", "sorry, which one do you mean?", "nope, I meant the red can", "hmm, which one?"]
+    for rnd, answer in zip([rnd for row in rows for rnd in row["rounds"]], answers, strict=True):
+        rnd["answer"] = answer
+    assert answer_shares(rows) == {"yes": 0.25, "no": 0.25, "which": 0.5}
+    assert answer_shares([]) == {"yes": 0.0, "no": 0.0, "which": 0.0}
+    table = answers_table({"val": answer_shares(rows)})
+    console = Console(record=True, width=120)
+    console.print(table)
+    assert "50%" in console.export_text() and table.row_count == 1
 
 
 def test_presets_load_and_bad_keys_are_named() -> None:
@@ -150,6 +165,9 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     # the upper bound is at least every method that picks from the accumulated candidates
     for method in ("PROGrasp", "LiteralGrasp", "A-int-only", "Random"):
         assert val[method].data.metrics["acc_at_0.5"] <= val["Upper bound"].data.metrics["acc_at_0.5"]
+    shares = [stages["eval-val"].data.metrics[f"answers_{k}"] for k in ("yes", "no", "which")]
+    assert all(0.0 <= v <= 1.0 for v in shares) and sum(shares) <= 1.0 + 1e-9
+    assert "How the simulated user took the questions" in log
     sweep_metrics = stages["sweep"].data.metrics
     assert {"acc_at_0.9_T1", "acc_at_0.9_T3", "upper_bound_T1", "upper_bound_T3"} <= set(sweep_metrics)
     assert sweep_metrics["upper_bound_T1"] <= sweep_metrics["upper_bound_T3"]  # R only grows

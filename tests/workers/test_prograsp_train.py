@@ -16,7 +16,7 @@ from ela.models.text import WordTokenizer
 from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.imdial_sim import generate_imdial_sim, read_scenes
-from ela.sim.sim_user import answer_kind
+from ela.sim.sim_user import SimUser, answer_kind
 from ela.workers.prograsp_eval_actors import EvalConfig, PrograspEvaluator
 from ela.workers.prograsp_train import (
     ModuleTrainConfig,
@@ -26,6 +26,7 @@ from ela.workers.prograsp_train import (
     encode_split,
     load_features,
     match_box,
+    simulated_questions,
     train_module,
 )
 
@@ -82,12 +83,14 @@ def test_examples_follow_eqs_4_3_and_4_4(data) -> None:
     aint = dialog_examples("aint", records, feats, tok)
     assert len(qgen) == len(aint) == n_rounds > 0
     first = next(r for r in records if r.rounds)
-    rid, k, context, target = next(e for e in qgen if e[0] == first.id)
+    rid, k, context, target, question = next(e for e in qgen if e[0] == first.id)
+    assert question is None
     assert k == match_box(feats[rid], first.rounds[0].region)  # Q-gen asks about r_n^q
     assert tok.decode(context) == tok.decode(tok.encode(first.instruction))  # D≤0 = ℓ
     assert tok.decode(target[1:]) == tok.decode(tok.encode(first.rounds[0].question))
-    rid, k, context, target = next(e for e in aint if e[0] == first.id)
+    rid, k, context, target, question = next(e for e in aint if e[0] == first.id)
     assert k == match_box(feats[rid], first.target)  # A-int reads the target r*
+    assert question == first.rounds[0].question
     assert tok.decode(target[1:]) == tok.decode(tok.encode(first.rounds[0].answer))
     extra = counterfactual_rounds(records, feats, read_scenes(data["paths"]["train"]), seed=0)
     n_other = sum(len(r.rounds) * (len(r.candidates) - 1) for r in records)
@@ -104,14 +107,43 @@ def test_examples_follow_eqs_4_3_and_4_4(data) -> None:
     assert len(dialog_examples("aint", records, feats, tok, extra)) == n_rounds + n_other
 
 
+def test_simulated_questions_ask_about_every_proposal_so_its_user_understands(data) -> None:
+    _, records = read_split(data["paths"]["train"])
+    feats = load_features(data["feats"]["train"])
+    scenes = read_scenes(data["paths"]["train"])
+    asked = simulated_questions(records, feats, scenes, per_object=2, seed=0)
+    assert len(asked) == 2 * sum(feats[r.id]["boxes"].shape[0] for r in records)
+    assert asked == simulated_questions(records, feats, scenes, per_object=2, seed=0)  # seeded
+    understood = 0
+    for rid, k, history, question in asked:
+        record = next(r for r in records if r.id == rid)
+        assert history == [record.instruction] and question.endswith("?")
+        obj = int(feats[rid]["object_ids"][k])
+        kind = answer_kind(SimUser(obj, scenes[rid]["graph"], 0).answer(question))
+        assert kind in ("yes", "which")  # about r: the user who wants r never says no
+        understood += kind == "yes"
+    assert understood >= 0.8 * len(asked)  # only objects no description picks out get a bare noun
+    tok = WordTokenizer.build(dialog_texts(records) + [q for *_, q in asked])
+    qgen = dialog_examples("qgen", records, feats, tok, asked)
+    assert len(qgen) == len(asked) + sum(len(r.rounds) for r in records)
+    rid, k, context, target, question = qgen[0]
+    assert tok.decode(target[1:]) == tok.decode(tok.encode(asked[0][3])) and question is None
+
+
 def test_trained_checkpoints_rebuild_their_modules(data) -> None:
     for module in ("vg", "qgen", "aint"):
         m = data["metrics"][module]
         assert m["examples"] > 0 and np.isfinite(m["final_loss"]) and m["vocab"] > 6
     vg, tok, _ = GroundingScorer.from_checkpoint(data["ckpts"]["vg"])
     assert vg.cfg.feature_dim == 128 and len(tok) == data["metrics"]["vg"]["vocab"]
+    assert vg.cfg.utterance_match  # VG reads each utterance's CLIP match to the proposals
     qgen, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["qgen"])
-    assert ckpt["role"] == "qgen" and qgen.cfg.region_dim == 128
+    assert ckpt["role"] == "qgen" and qgen.cfg.region_dim == 128 and not ckpt["match"]
+    _, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["aint"])
+    assert ckpt["role"] == "aint" and ckpt["match"]  # A-int reads the question-to-proposal match token
+    assert data["metrics"]["qgen"]["examples"] > sum(
+        len(r.rounds) for r in read_split(data["paths"]["train"])[1]
+    )
     with pytest.raises(ValueError, match="not one of"):
         train_module("og", TINY, "x", "y", "z", "w")
 
