@@ -31,6 +31,7 @@ from ela.sim.scene import build_scene
 from ela.sim.tasks import make_task
 from ela.sim.tasks.episode import names_graph
 
+START_DRAWS = 20  # scenes a reset draws (the seed, then seeds derived from it) for one that is not solved yet
 PROPRIO = (
     13  # 6 joint angles (rad), TCP position (3, m), TCP roll/pitch/yaw from home (3, deg), gripper (0..1)
 )
@@ -105,8 +106,18 @@ class TabletopEnv(gym.Env):
         """A new episode drawn from `seed` (random when None); returns (observation, info)."""
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(1 << 31))
-        self._build(episode_seed)
-        self.task.setup(self.scene, self.arm)
+        draw = episode_seed
+        for attempt in range(1, START_DRAWS + 1):
+            self._build(draw)
+            self.task.setup(self.scene, self.arm)
+            if not self.task.success(self.scene):
+                break  # an episode must not start solved: redraw from a seed derived from this one
+            if attempt == START_DRAWS:
+                raise RuntimeError(
+                    f"task {self.task.name!r}: {START_DRAWS} scenes drawn from seed {episode_seed} all start "
+                    "solved; its scene_spec must leave work to do"
+                )
+            draw = int(np.random.SeedSequence([episode_seed, attempt]).generate_state(1)[0] >> 1)
         self.steps = 0
         obs = self._observe()
         self._publish_event("reset", success=False)

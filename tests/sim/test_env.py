@@ -40,6 +40,29 @@ def test_reset_and_step_are_deterministic_by_seed(env):
     assert not np.array_equal(frames_a[0], frames_c[0])
 
 
+def test_an_episode_never_starts_solved():
+    """slide_to's scene for seed 100001 puts the two objects within reach of each other: the reset
+    redraws it from a seed derived from 100001, the same one every time."""
+    env = TabletopEnv(task="slide_to", image_size=32)
+    try:
+        env._build(100001)  # the scene drawn from the seed itself
+        env.task.setup(env.scene, env.arm)
+        assert env.task.success(env.scene)
+        env.reset(seed=100001)
+        drawn = env.seed_used
+        assert drawn != 100001 and not env.task.success(env.scene)
+        env.reset(seed=100001)
+        assert env.seed_used == drawn
+        env.reset(seed=100000)
+        assert env.seed_used == 100000  # a scene with work to do keeps its seed
+        state = env.get_state()
+        env.reset(seed=100001)
+        env.reset_to(state)
+        assert env.seed_used == 100000
+    finally:
+        env.close()
+
+
 def test_observation_layout(env):
     obs, _ = env.reset(seed=1)
     assert obs["rgb"].shape == (64, 64, 3) and obs["rgb"].dtype == np.uint8
