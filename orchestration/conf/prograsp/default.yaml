@@ -1,4 +1,4 @@
-# The laptop run: IM-Dial-sim at a quarter of the paper's size, small modules (under 2 minutes on 2 cores with the CLIP cached).
+# The laptop run: IM-Dial-sim at a quarter of the paper's size, small modules (about 10 minutes on 2 cores with the CLIP cached).
 clip_pretrain: true  # the tiny CLIP pretrained on the sim's pairs (cached; built on first use)
 sizes: {train: 200, val: 50, test_seen: 50, test_unseen: 50, test_cluttered: 50}
 train: {vg_epochs: 30, dialog_epochs: 12}
