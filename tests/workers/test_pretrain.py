@@ -89,7 +89,7 @@ SMOKE = PretrainConfig(
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1200)  # 240-260 s on a fast two-core machine; a slow one took past 600 s
+@pytest.mark.timeout(1800)  # 240-260 s on a fast two-core machine; a 2-3x slower one passed 600 s at epoch 10
 def test_smoke_pretraining_learns_retrieval_and_is_cached(ray_local, ela_home):
     path = ensure_pretrained_clip(SMOKE, log=True)
     assert path == str(checkpoint_path(SMOKE))
