@@ -222,10 +222,8 @@ def utterance_match(crops: np.ndarray, texts: np.ndarray, max_turns: int, scale:
     The scorer could learn the image-text alignment from IM-Dial(-sim)'s few hundred dialogs only
     coarsely; the pretrained CLIP brings it, per utterance, so "no, the red can" and the question it
     answers stay apart instead of blurring into one mean embedding."""
-    crops, texts = (
-        np.asarray(crops, dtype=np.float32),
-        np.asarray(texts, dtype=np.float32).reshape(-1, crops.shape[1]),
-    )
+    crops = np.asarray(crops, dtype=np.float32)
+    texts = np.asarray(texts, dtype=np.float32).reshape(-1, crops.shape[1])
     cos = crops @ texts.T  # [N, U]
     out = np.zeros((crops.shape[0], max_turns), dtype=np.float32)
     for k in range(cos.shape[1]):

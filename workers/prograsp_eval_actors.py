@@ -21,7 +21,7 @@ import numpy as np
 import ray
 import torch
 
-from ela.models.clip import load_clip
+from ela.models.clip import encode_texts, load_clip
 from ela.models.decoding import SamplingConfig, ngrams, sample
 from ela.models.dialog import DialogModel
 from ela.models.prograsp import GroundingFns, pragmatic_dialog, silent_grasp
@@ -40,7 +40,6 @@ from ela.platform.store import RunStore
 from ela.sim.imdial_sim import read_scenes
 from ela.sim.sim_user import SimUser
 from ela.workers.prograsp_train import (
-    clip_dialog_embedding,
     colour_of,
     load_features,
     proposal_tokens,
@@ -89,8 +88,7 @@ class PrograspModules:
         """The CLIP text embedding [D] of each utterance, computed once per utterance."""
         missing = [u for u in dict.fromkeys(utterances) if u not in self._text]
         if missing:
-            self._text.update(zip(missing, clip_dialog_embedding_rows(self.clip, self.clip_tok, missing),
-                                  strict=True))  # fmt: skip
+            self._text.update(zip(missing, encode_texts(self.clip, self.clip_tok, missing), strict=True))
         return [self._text[u] for u in utterances]
 
     def grounding(self, feat: dict) -> GroundingFns:
@@ -140,11 +138,6 @@ class PrograspModules:
             return answer_log_likelihood(self.aint, tokens, context, target).numpy()
 
         return aint
-
-
-def clip_dialog_embedding_rows(clip_model, clip_tok, utterances: list[str]) -> list[np.ndarray]:
-    """One CLIP text embedding per utterance (VG's dialog embedding is their mean)."""
-    return [clip_dialog_embedding(clip_model, clip_tok, [u]) for u in utterances]
 
 
 class PrograspEvaluator:

@@ -57,9 +57,7 @@ class ModuleTrainConfig:
     vg_match: bool = True  # VG reads each utterance's CLIP match to every proposal (utterance_match)
     dialog_epochs: int = 12  # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
     counterfactual: bool = True  # A-int also learns how the sim user answers q_n when r* is another candidate
-    qgen_questions: int = (
-        2  # Q-gen also learns this many simulated questions per proposal of each train scene
-    )
+    qgen_questions: int = 2  # Q-gen also learns this many simulated questions per train-scene proposal
     aint_match: bool = True  # A-int reads how well q_n's CLIP text fits each proposal (match_features)
     d_model: int = 96  # hidden size of Q-gen's and A-int's encoder-decoder
     n_heads: int = 4  # attention heads
@@ -195,12 +193,6 @@ def dialog_texts(records: list[IMDialRecord]) -> list[str]:
     ]
 
 
-def clip_dialog_embedding(clip_model, clip_tokenizer, utterances: list[str]) -> np.ndarray:
-    """VG's CLIP text embedding of a dialog: the mean of its utterances' embeddings ``[D]`` (one
-    utterance fits CLIP's short context where the whole dialog would not)."""
-    return encode_texts(clip_model, clip_tokenizer, list(utterances)).mean(axis=0)
-
-
 # ------------------------------------------------------------------------------------- training
 
 
@@ -220,8 +212,10 @@ def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) 
     clip_model, _, clip_tok, _ = load_clip(clip_path)
     gcfg = GroundingConfig(next(iter(feats.values()))["crops"].shape[1], len(tokenizer), cfg.vg_hidden,
                            utterance_match=cfg.vg_match)  # fmt: skip
-    utterances = sorted({u for r in records for u in dialog_texts([r])})
+    utterances = sorted(set(dialog_texts(records)))
     embedded = dict(zip(utterances, encode_texts(clip_model, clip_tok, utterances), strict=True))
+    # VG's dialog text is the mean of its utterances' CLIP embeddings: one utterance fits CLIP's short
+    # context where the whole dialog would not
     examples = []  # (record id, words, turns, clip text [D], target indices, match [N, max_turns] | None)
     for r in records:
         feat = feats[r.id]
