@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
 if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
@@ -39,6 +40,20 @@ def _gl_context_class():
     else:
         from mujoco.gl_context import GLContext
     return GLContext
+
+
+_SHARED = threading.local()  # per thread: (backend, width, height) -> the GL context its renderers share
+
+
+def _shared_gl_context(width: int, height: int):
+    """The calling thread's GL context for ``width`` x ``height`` renderers, made on first use and kept
+    for the process: llvmpipe spends ~0.15 s on the first MjrContext of every new GL context (about
+    half of what building and rendering one sim scene costs), and later ones take ~5 ms."""
+    contexts = _SHARED.__dict__.setdefault("contexts", {})
+    key = (os.environ.get("MUJOCO_GL", "egl").lower(), width, height)  # OSMesa's buffer has a size
+    if key not in contexts:
+        contexts[key] = _gl_context_class()(width, height)
+    return contexts[key]
 
 
 _ALONE_GROUP = 5  # geom group that only the geoms rendered alone are put in, for a moment
@@ -75,10 +90,9 @@ class Renderer:
         if self.config.quality not in ("fast", "default"):
             raise ValueError(f"RenderConfig.quality={self.config.quality!r}; expected 'fast' or 'default'")
         self._apply_visual_settings()
-        self._gl = _gl_context_class()(self.width, self.height)
+        self._gl = _shared_gl_context(self.width, self.height)
         self._gl.make_current()
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scn = mujoco.MjvScene(model, maxgeom=self.config.max_geom)
         self.option = mujoco.MjvOption()
@@ -108,6 +122,11 @@ class Renderer:
         if not self.config.shadows:
             self.model.light_castshadow[:] = 0
 
+    def _make_current(self) -> None:
+        """This renderer's context and its own offscreen buffer (other renderers share the context)."""
+        self._gl.make_current()
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+
     def camera_id(self, camera: str | int) -> int:
         """The id of a named (or numbered) camera; an unknown name lists the known ones."""
         if isinstance(camera, str):
@@ -135,7 +154,7 @@ class Renderer:
         Depth is the distance along the camera's viewing axis (z-depth, what the pinhole model and
         ``depth_to_points`` use), read from the same frame as the colours. Row 0 is the top row.
         """
-        self._gl.make_current()
+        self._make_current()
         self._update(data, camera)
         mujoco.mjr_render(self._rect, self._scn, self._con)
         mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._con)
@@ -159,7 +178,7 @@ class Renderer:
     ) -> np.ndarray:
         """Geom id per pixel [H, W] int32 (-1 where no geom is drawn) from ``camera``; with
         ``only_geoms`` the other geoms are left out (an object rendered alone)."""
-        self._gl.make_current()
+        self._make_current()
         if only_geoms is None:
             self._update(data, camera)
         else:
@@ -195,9 +214,7 @@ class Renderer:
             with self._gl.as_current():  # free this context's objects, not whichever is current now
                 self._con.free()
             self._con = None
-        if getattr(self, "_gl", None) is not None:
-            self._gl.free()
-            self._gl = None
+        self._gl = None  # the shared context stays for the thread's next renderer
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown: the GL library may be gone already
