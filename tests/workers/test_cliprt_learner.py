@@ -136,17 +136,6 @@ def test_ray_train_one_worker_learns_then_a_nan_resume_keeps_the_last_good(ray_l
     assert all(torch.isfinite(v).all() for v in kept.state_dict().values())
 
 
-def test_ray_train_two_workers_end_with_identical_weights(ray_local, ela_home: Path, tmp_path: Path):
-    cfg = LearnerConfig(
-        epochs=1, lr=1e-3, batch_size=16, num_workers=2, storage_path=str(tmp_path), name="two"
-    )
-    result = train_cliprt(colour_task(64, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
-    assert len(result.rank_hashes) == 2 and result.rank_hashes[0] == result.rank_hashes[1]
-    assert state_hash(load_cliprt(result.checkpoint)) == result.rank_hashes[0]
-    assert result.metrics["heldout_steps"] == 8  # both replicas' shares counted
-    assert result.history[0]["steps"] == 4  # 64 samples / global batch 16
-
-
 def test_a_ray_dataset_of_samples_becomes_sample_dicts(ray_local, tmp_path: Path):
     import ray.data
 
@@ -193,7 +182,7 @@ def pretrained_checkpoint(path: Path, cfg: CLIPRTConfig | None = None) -> Path:
     return save_cliprt(model, path, meta={"epoch": 3})
 
 
-def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(ray_local, ela_home, tmp_path):
+def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(tmp_path):
     path = pretrained_checkpoint(tmp_path / "pretrain.pt")
     saved = torch.load(path, weights_only=True)["state_dict"]
     torch.manual_seed(0)  # as the Ray Train worker seeds before building the model
@@ -207,12 +196,21 @@ def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(ray_local,
     assert model.logit_scale.item() == pytest.approx(23.0) and model.logit_bias.item() == -3.5
     assert not torch.equal(fresh.state_dict()["clip.text_projection"], saved["clip.text_projection"])
 
-    # Through Ray Train: at lr 0 a step changes nothing, so the run ends exactly on the checkpoint.
-    cfg = LearnerConfig(epochs=1, lr=0.0, batch_size=16, storage_path=str(tmp_path / "ray"), name="ft",
-                        init_checkpoint=str(path))  # fmt: skip
-    result = train_cliprt(colour_task(32, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
-    assert result.rank_hashes == [state_hash(model)]
-    assert result.history[0]["logit_scale"] == pytest.approx(23.0) and result.history[0]["logit_bias"] == -3.5
+
+def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_local, ela_home, tmp_path):
+    """Both replicas load the checkpoint (scale 23, bias -3.5, not a fresh model's 10 / -10), train on
+    their halves of each global batch, and end with the same weights."""
+    path = pretrained_checkpoint(tmp_path / "pretrain.pt")
+    cfg = LearnerConfig(epochs=1, lr=1e-3, batch_size=16, num_workers=2, storage_path=str(tmp_path / "ray"),
+                        name="two", init_checkpoint=str(path))  # fmt: skip
+    result = train_cliprt(colour_task(64, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
+    assert len(result.rank_hashes) == 2 and result.rank_hashes[0] == result.rank_hashes[1]
+    assert state_hash(load_cliprt(result.checkpoint)) == result.rank_hashes[0]
+    assert result.metrics["heldout_steps"] == 8  # both replicas' shares counted
+    assert result.history[0]["steps"] == 4  # 64 samples / global batch 16
+    # 4 AdamW steps of 1e-3 move the log-scale and the bias by at most 0.004 each
+    assert result.history[0]["logit_scale"] == pytest.approx(23.0, rel=0.01)
+    assert result.history[0]["logit_bias"] == pytest.approx(-3.5, abs=0.01)
     assert torch.load(result.checkpoint, weights_only=True)["meta"]["learner"]["init_checkpoint"] == str(path)
 
 
