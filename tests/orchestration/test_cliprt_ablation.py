@@ -116,28 +116,16 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
         assert finetuned["meta"]["learner"]["init_checkpoint"] == state[stage]["checkpoint"]
         assert finetuned["cliprt_config"]["action_text"] == read_cliprt(state[stage]["checkpoint"])[
             "cliprt_config"]["action_text"] == text  # fmt: skip
-
-
-@pytest.mark.slow
-def test_a_resumed_study_skips_its_finished_stages(ela_home, ray_local, capsys):
-    args = ["preset=smoke", "telemetry=false", "variants=[cliprt_zero,cliprt_action]", "eval.trials=1"]
-    assert main(args) == 0
-    client = MlflowClient()
-    exp = client.get_experiment_by_name("cliprt").experiment_id
-    (parent,) = [r for r in client.search_runs([exp]) if "mlflow.parentRunId" not in r.data.tags]
-    run_id = parent.info.run_id
-    store = RunStore(run_id)
-    first = store.read_json("state.json")
-    assert {"collect", "std", "pretrain_data", "pretrain", "pretrain_action", "cliprt_zero", "cliprt_action",
-            "report"} <= set(first)  # fmt: skip
-    capsys.readouterr()
-    assert main([*args, f"resume={run_id}"]) == 0
-    out = capsys.readouterr().out
-    for stage in ("pretrain", "pretrain_action", "cliprt_zero", "cliprt_action"):
-        assert f"{stage}: done earlier, skipped" in out
-    assert store.read_json("state.json") == first
-    runs = client.search_runs([exp])
-    assert [r.info.run_id for r in runs if "mlflow.parentRunId" not in r.data.tags] == [run_id]
+    # Submitted again with resume=<run id>, the study finds every stage done: it skips them all and
+    # leaves the state, the runs and the checkpoints as they were.
+    log = submit_to_cluster(
+        ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false", f"resume={parent}"], env, 900
+    )
+    for stage in ("collect", "std", "pretrain_data", "pretrain", "pretrain_action", *VARIANTS):
+        assert f"{stage}: done earlier, skipped" in log
+    assert store.read_json("state.json") == state
+    runs = client.search_runs([client.get_experiment_by_name("cliprt").experiment_id], max_results=100)
+    assert [r.info.run_id for r in runs if "mlflow.parentRunId" not in r.data.tags] == [parent]
     names = [r.info.run_name for r in runs]
-    assert names.count("pretrain") == names.count("pretrain_action") == 1
-    assert client.get_run(run_id).info.status == "FINISHED"
+    assert all(names.count(stage) == 1 for stage in ("pretrain", "pretrain_action", *VARIANTS))
+    assert client.get_run(parent).info.status == "FINISHED"
