@@ -66,6 +66,7 @@ def test_an_index_pointing_at_missing_episodes_names_them(ela_home, tmp_path, ra
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # the study, then its resubmission: 470 s on a slow 2-core machine
 def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
     home = tmp_path / "home"
     env = job_env(home, tmp_path)
