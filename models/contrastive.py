@@ -39,21 +39,30 @@ def recall_at_k(similarity: np.ndarray, ks: tuple[int, ...] = (1, 5)) -> dict[in
 
     ``similarity`` is ``[N, N]`` with query i's match in column i; ties count against the query.
     """
-    if similarity.ndim != 2 or similarity.shape[0] != similarity.shape[1]:
-        raise ValueError(f"similarity: expected a square matrix, got {similarity.shape}")
-    correct = np.diag(similarity)[:, None]
-    rank = (similarity >= correct).sum(axis=1) - 1  # 0 = best; counts other columns scoring at least as high
+    rank = _ranks(similarity)
     return {k: float((rank < k).mean()) for k in ks}
 
 
+def mean_rank(similarity: np.ndarray) -> float:
+    """The mean 1-based rank of each row's correct column (see recall_at_k); chance is (N + 1) / 2."""
+    return float(_ranks(similarity).mean() + 1)
+
+
+def _ranks(similarity: np.ndarray) -> np.ndarray:
+    if similarity.ndim != 2 or similarity.shape[0] != similarity.shape[1]:
+        raise ValueError(f"similarity: expected a square matrix, got {similarity.shape}")
+    correct = np.diag(similarity)[:, None]
+    return (similarity >= correct).sum(axis=1) - 1  # 0 = best; counts other columns scoring at least as high
+
+
 def retrieval_metrics(image_emb: np.ndarray, text_emb: np.ndarray, ks: tuple[int, ...] = (1, 5)) -> dict:
-    """Image->text and text->image recall@k among the N candidates of ``[N, D]`` normalized embeddings."""
+    """Image->text and text->image recall@k and mean rank among the N candidates of ``[N, D]``
+    normalized embeddings: ``i2t_r{k}``, ``t2i_r{k}``, ``i2t_mean_rank``, ``t2i_mean_rank``."""
     similarity = image_emb @ text_emb.T
     out = {}
-    for k, value in recall_at_k(similarity, ks).items():
-        out[f"i2t_r{k}"] = value
-    for k, value in recall_at_k(similarity.T, ks).items():
-        out[f"t2i_r{k}"] = value
+    for prefix, sim in (("i2t", similarity), ("t2i", similarity.T)):
+        out.update({f"{prefix}_r{k}": value for k, value in recall_at_k(sim, ks).items()})
+        out[f"{prefix}_mean_rank"] = mean_rank(sim)
     return out
 
 

@@ -64,6 +64,7 @@ def evaluate_clip(
     """The held-out figures of ``model`` on the eval split of ``data`` (see Learner.evaluate).
 
     Returns ``i2t_r1``, ``i2t_r5``, ``t2i_r1``, ``t2i_r5`` (fractions, chance 1/N and 5/N),
+    ``i2t_mean_rank`` and ``t2i_mean_rank`` (1-based, chance (N + 1) / 2),
     ``n_candidates``, ``zero_shot_acc`` over all sim categories and ``zero_shot_chance``.
     """
     model.eval()

@@ -19,7 +19,13 @@ from ela.models.clip import (
     save_checkpoint,
 )
 from ela.models.clip_train import ClipTrainer, TrainConfig
-from ela.models.contrastive import clip_contrastive_loss, recall_at_k, retrieval_metrics, zero_shot_accuracy
+from ela.models.contrastive import (
+    clip_contrastive_loss,
+    mean_rank,
+    recall_at_k,
+    retrieval_metrics,
+    zero_shot_accuracy,
+)
 
 
 @pytest.fixture(scope="module")
@@ -137,8 +143,10 @@ def test_recall_and_zero_shot_figures():
     sim[0] = [0.5, 0.9, 0.0, 0.0]  # query 0's match ranks second
     assert recall_at_k(sim, (1, 2)) == {1: 0.75, 2: 1.0}
     assert recall_at_k(np.zeros((4, 4)), (1,)) == {1: 0.0}  # ties count against
+    assert mean_rank(sim) == 1.25 and mean_rank(np.zeros((4, 4))) == 4.0
     metrics = retrieval_metrics(np.eye(3), np.eye(3))
-    assert metrics == {"i2t_r1": 1.0, "i2t_r5": 1.0, "t2i_r1": 1.0, "t2i_r5": 1.0}
+    assert metrics == {"i2t_r1": 1.0, "i2t_r5": 1.0, "i2t_mean_rank": 1.0,
+                       "t2i_r1": 1.0, "t2i_r5": 1.0, "t2i_mean_rank": 1.0}  # fmt: skip
     assert zero_shot_accuracy(np.eye(3), np.eye(3), np.array([0, 1, 0])) == pytest.approx(2 / 3)
 
 
