@@ -9,15 +9,15 @@ import sys
 # name -> (module under ela.orchestration, one-line help). Each module defines
 # ``configure(parser)`` to add its arguments and ``run(args) -> int``.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "cluster": ("cluster_cmd", "start, stop or inspect the local Ray cluster"),
-    "ui": ("ui_cmd", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
-    "monitor": ("monitor_cmd", "live table of the telemetry streams on the zenoh bus"),
-    "bench": ("bench", "speed benchmarks: each prints its figures and the ratio to its baseline"),
-    "teleop": ("teleop_cmd", "language teleoperation at a prompt: supervisions move the arm"),
-    "collect": ("collect_cmd", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"),
+    "cluster": ("commands.cluster", "start, stop or inspect the local Ray cluster"),
+    "ui": ("commands.ui", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
+    "monitor": ("commands.monitor", "live table of the telemetry streams on the zenoh bus"),
+    "bench": ("bench.command", "speed benchmarks: each prints its figures and the ratio to its baseline"),
+    "teleop": ("cliprt.teleop", "language teleoperation at a prompt: supervisions move the arm"),
+    "collect": ("cliprt.collect", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"),
     "cliprt": ("cliprt_ablation", "the CLIP-RT ablation study in this process (jobs: ray job submit)"),
-    "pretrain-clip": ("pretrain_clip_cmd", "pretrain the tiny CLIP on the sim's image-caption pairs"),
-    "grasp": ("grasp_cmd", "one interactive PROGrasp episode: answer the robot's questions, it grasps"),
+    "pretrain-clip": ("commands.pretrain_clip", "pretrain the tiny CLIP on the sim's image-caption pairs"),
+    "grasp": ("prograsp.grasp", "one interactive PROGrasp episode: answer the robot's questions, it grasps"),
 }
 
 

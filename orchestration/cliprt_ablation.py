@@ -14,7 +14,7 @@ pretraining checkpoint (every weight, the logit scale and bias) and evaluate in 
     cliprt_action   the same with actions as opaque tokens ("action 17"), in pretraining too
     cliprt_passive  the same as cliprt without STD (teleoperation only)
     cliprt_zero     pretraining only (the pretrain checkpoint itself)
-    bc              the pretrained encoders with a classifier head over the 50 ids (models/cliprt_bc.py)
+    bc              the pretrained encoders with a classifier head over the 50 ids (models/cliprt/bc.py)
 
 Each stage and each variant is an MLflow run nested under the study's run; a variant logs
 ``success/<family>/<task>``, ``success/common``, ``success/novel``, ``control_hz`` and its training
@@ -31,15 +31,15 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ela.models.cliprt_bc import BCConfig, BCTrainConfig
-from ela.models.cliprt_model import CLIPRTConfig
+from ela.models.cliprt.bc import BCConfig, BCTrainConfig
+from ela.models.cliprt.model import CLIPRTConfig
 from ela.platform.bus import BusConfig
 from ela.sim.tasks import TASKS
-from ela.workers.cliprt_learner import LearnerConfig
-from ela.workers.cliprt_pretrain_data import PretrainDataConfig
-from ela.workers.collect import CollectConfig
-from ela.workers.sim_evaluator import EvalConfig
-from ela.workers.std_workers import StdRunConfig
+from ela.workers.cliprt.collect import CollectConfig
+from ela.workers.cliprt.evaluator import EvalConfig
+from ela.workers.cliprt.learner import LearnerConfig
+from ela.workers.cliprt.pretrain_data import PretrainDataConfig
+from ela.workers.cliprt.std import StdRunConfig
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ VARIANTS = {
 
 @dataclass
 class CliprtAblationConfig:
-    preset: str = "default"  # orchestration/conf/cliprt/<preset>.yaml, merged under the command line
+    preset: str = "default"  # orchestration/cliprt/conf/<preset>.yaml, merged under the command line
     resume: str = ""  # the MLflow run id of an interrupted study to continue
     experiment: str = "cliprt"  # MLflow experiment
     tasks: list[str] = field(
@@ -77,7 +77,7 @@ class CliprtAblationConfig:
     )  # collected and evaluated (sets collect/eval)
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))  # names in VARIANTS
     image_size: int = 128  # px of every observation (sets collect, std, pretrain and eval image sizes)
-    dataset: str = ""  # an existing dataset index (workers/collect.py layout) instead of collecting
+    dataset: str = ""  # an existing dataset index (workers/cliprt/collect.py layout) instead of collecting
     collect: CollectConfig = field(default_factory=CollectConfig)  # teleoperated demonstrations
     std: StdRunConfig = field(default_factory=StdRunConfig)  # the STD fleet
     pretrain: PretrainDataConfig = field(default_factory=PretrainDataConfig)  # broad data
@@ -182,7 +182,7 @@ class CliprtStudy:
     # ---------------------------------------------------------------- the study
 
     def run(self) -> dict[str, dict]:
-        from ela.orchestration.cliprt_report import log_report, task_order
+        from ela.orchestration.cliprt.report import log_report, task_order
 
         cfg = self.cfg
         if not cfg.resume:
@@ -207,7 +207,7 @@ class CliprtStudy:
 
     def collect(self) -> dict:
         """Teleoperated demonstrations (or the given dataset index, checked); mean steps per task."""
-        from ela.workers.collect import collect_dataset, load_dataset, read_index
+        from ela.workers.cliprt.collect import collect_dataset, load_dataset, read_index
 
         index = self.cfg.dataset
         if not index:
@@ -227,7 +227,7 @@ class CliprtStudy:
 
     def augment(self, index: str) -> dict:
         """STD trajectories for every demonstration."""
-        from ela.workers.std_workers import run_std
+        from ela.workers.cliprt.std import run_std
 
         report = run_std(index, self.store, replace(self.cfg.std, hub=self.hub))
         n = sum(a["samples"] for a in report.per_task.values())
@@ -235,7 +235,7 @@ class CliprtStudy:
 
     def pretrain_data(self) -> dict:
         """Broad data (Common tasks only), one shard per task, over actors."""
-        from ela.workers.cliprt_pretrain_data import pretrain_data_actor
+        from ela.workers.cliprt.pretrain_data import pretrain_data_actor
         from ela.workers.fleet import run_fleet
 
         cfg, stage = self.cfg.pretrain, "pretrain_data"
@@ -245,18 +245,18 @@ class CliprtStudy:
         return {"shards": len(cfg.tasks), "samples": len(self._broad())}
 
     def _broad(self) -> list[dict]:
-        from ela.workers.cliprt_pretrain_data import read_sample_shards
+        from ela.workers.cliprt.pretrain_data import read_sample_shards
 
         return read_sample_shards(self.store, "pretrain_data", list(range(len(self.cfg.pretrain.tasks))))
 
     def pretrain_model(self, action_text: str, name: str) -> dict:
         """CLIP-RT pretrained on the broad data with ``action_text`` supervision (opaque: "action 17"
         for the converted actions); with language, also its backbone alone, for BC to start from."""
-        from ela.models.clip import save_checkpoint
-        from ela.models.cliprt_model import load_cliprt
-        from ela.orchestration.pretrain_clip_cmd import resolve_clip
-        from ela.sim.actions import Vocabulary
-        from ela.workers.cliprt_learner import train_cliprt
+        from ela.models.clip.model import save_checkpoint
+        from ela.models.cliprt.model import load_cliprt
+        from ela.orchestration.commands.pretrain_clip import resolve_clip
+        from ela.sim.cliprt.actions import Vocabulary
+        from ela.workers.cliprt.learner import train_cliprt
 
         learner = replace(self.cfg.pretrain_learner, storage_path=self.store.path("ray_train"), name=name)
         out = self.store.path("checkpoints", f"{name}.pt")
@@ -271,7 +271,7 @@ class CliprtStudy:
         return done
 
     def finetune_samples(self, demos: dict, std: dict, with_std: bool) -> list[dict]:
-        from ela.workers.collect import load_dataset
+        from ela.workers.cliprt.collect import load_dataset
 
         samples = load_dataset(demos["index"], images="ref")
         if with_std:
@@ -280,7 +280,7 @@ class CliprtStudy:
 
     def variant(self, name: str, demos: dict, std: dict, pretrained: dict[str, dict]) -> dict:
         """Finetune (unless Zero) from the variant's pretraining stage and evaluate; metrics and curves."""
-        from ela.workers.sim_evaluator import evaluate
+        from ela.workers.cliprt.evaluator import evaluate
 
         spec, cfg = VARIANTS[name], self.cfg
         base = pretrained[spec.pretrain_stage]
@@ -306,8 +306,8 @@ class CliprtStudy:
     def train_cliprt(
         self, samples: list[dict], model: CLIPRTConfig, name: str, out: str, init: str
     ) -> tuple[str, list]:
-        from ela.sim.actions import Vocabulary
-        from ela.workers.cliprt_learner import train_cliprt
+        from ela.sim.cliprt.actions import Vocabulary
+        from ela.workers.cliprt.learner import train_cliprt
 
         ray_train = self.store.path("ray_train")
         learner = replace(self.cfg.learner, storage_path=ray_train, name=name, init_checkpoint=init)
@@ -322,8 +322,8 @@ class CliprtStudy:
 
 
 def _bc_task(samples: list[dict], model_cfg: BCConfig, cfg: BCTrainConfig, out: str) -> list[dict]:
-    from ela.models.cliprt_bc import train_and_save_bc
-    from ela.workers.cliprt_samples import ImageLoader
+    from ela.models.cliprt.bc import train_and_save_bc
+    from ela.workers.cliprt.samples import ImageLoader
 
     return train_and_save_bc(samples, model_cfg, cfg, out, ImageLoader())
 

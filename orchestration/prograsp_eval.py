@@ -20,12 +20,12 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from ela.models.clip import ClipConfig
+from ela.models.clip.model import ClipConfig
 from ela.platform.config import ConfigError
-from ela.sim.grasping import GraspConfig
-from ela.workers.prograsp_eval_actors import EvalConfig
-from ela.workers.prograsp_online_actors import OnlineEvalConfig
-from ela.workers.prograsp_train import FeatureConfig, ModuleTrainConfig
+from ela.sim.prograsp.grasping import GraspConfig
+from ela.workers.prograsp.evaluator import EvalConfig
+from ela.workers.prograsp.online_actors import OnlineEvalConfig
+from ela.workers.prograsp.train import ModuleTrainConfig, ProposalConfig
 
 
 @dataclass
@@ -45,7 +45,7 @@ class IMDialSimSizes:
 
 @dataclass
 class PrograspEvalConfig:
-    preset: str = "default"  # orchestration/conf/prograsp/<preset>.yaml, merged under the command line
+    preset: str = "default"  # orchestration/prograsp/conf/<preset>.yaml, merged under the command line
     resume: str = ""  # the MLflow run id of an interrupted job to continue
     experiment: str = "prograsp"  # MLflow experiment
     sizes: IMDialSimSizes = field(default_factory=IMDialSimSizes)  # records per split
@@ -53,7 +53,7 @@ class PrograspEvalConfig:
     data_dir: str = ""  # an IM-Dial-sim directory made earlier (split JSON, images, scenes) to use instead
     clip: ClipConfig = field(default_factory=ClipConfig)  # the backbone of the crop and text features
     clip_pretrain: bool = False  # use the tiny CLIP pretrained on the sim's pairs (built once, cached)
-    features: FeatureConfig = field(default_factory=FeatureConfig)  # how proposals are cut and encoded
+    features: ProposalConfig = field(default_factory=ProposalConfig)  # how proposals are cut and encoded
     train: ModuleTrainConfig = field(default_factory=ModuleTrainConfig)  # VG, Q-gen, A-int training
     eval: EvalConfig = field(
         default_factory=EvalConfig
@@ -96,7 +96,7 @@ def check(cfg: PrograspEvalConfig) -> PrograspEvalConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ela.orchestration.prograsp_stages import PrograspJob
+    from ela.orchestration.prograsp.stages import PrograspJob
 
     cfg = parse(list(sys.argv[1:] if argv is None else argv))
     with PrograspJob(cfg) as job:

@@ -331,8 +331,8 @@ def flatten(cfg: Any) -> dict[str, Any]:
 
 
 def preset_dir(pipeline: str, root: str | Path | None = None) -> Path:
-    """The folder of ``pipeline``'s presets: ``<root>/<pipeline>``, ``root`` defaulting to the
-    installed ``ela.orchestration``'s ``conf/`` (found without importing orchestration)."""
+    """The folder of ``pipeline``'s presets: ``<root>/<pipeline>``, or without ``root`` the ``conf/``
+    of the pipeline's package in the installed ``ela.orchestration`` (found without importing it)."""
     if not _NAME.match(pipeline):
         raise ConfigError(
             f"pipeline name {pipeline!r} is not a plain name", value=pipeline, expected="a name"
@@ -341,7 +341,7 @@ def preset_dir(pipeline: str, root: str | Path | None = None) -> Path:
         spec = importlib.util.find_spec(PRESET_PACKAGE)
         if spec is None or not spec.submodule_search_locations:
             raise ConfigError(f"package {PRESET_PACKAGE} is not installed; cannot find presets")
-        root = Path(next(iter(spec.submodule_search_locations))) / "conf"
+        return Path(next(iter(spec.submodule_search_locations))) / pipeline / "conf"
     return Path(root) / pipeline
 
 

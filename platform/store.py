@@ -21,11 +21,13 @@ import posixpath
 import re
 import secrets
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from typing import Any, BinaryIO
 
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
+from fsspec.spec import AbstractFileSystem
 
 from ela.platform.home import ela_home
 
@@ -155,39 +157,14 @@ class RunStore:
     # -- atomic writes -------------------------------------------------------------------------
 
     def _atomic_write(self, fs_path: str, chunks: Iterable[bytes]) -> tuple[int, str]:
-        """Write ``chunks`` to a hidden temporary name beside ``fs_path``, then rename it there.
-
-        Returns (bytes written, sha256 hex). On any error the temporary file is removed and
-        nothing appears under the final name.
-        """
-        folder, name = posixpath.split(fs_path)
-        tmp = posixpath.join(folder, f".{name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
-        self.fs.makedirs(folder, exist_ok=True)
+        """Write ``chunks`` to ``fs_path`` through :func:`atomic_file`; returns (bytes, sha256 hex)."""
         digest, size = hashlib.sha256(), 0
-        try:
-            with self._open_tmp(tmp) as f:
-                for chunk in chunks:
-                    f.write(chunk)
-                    digest.update(chunk)
-                    size += len(chunk)
-                if self._local:
-                    f.flush()
-                    os.fsync(f.fileno())
-            if self._local:
-                os.replace(tmp, fs_path)  # atomic on POSIX, replaces an older copy
-                _fsync_dir(folder)
-            else:
-                self.fs.mv(tmp, fs_path)  # object stores: the object appears whole
-        except BaseException:
-            if self.fs.exists(tmp):
-                self.fs.rm(tmp)
-            raise
+        with atomic_file(fs_path, self.fs) as f:
+            for chunk in chunks:
+                f.write(chunk)
+                digest.update(chunk)
+                size += len(chunk)
         return size, digest.hexdigest()
-
-    def _open_tmp(self, tmp: str) -> BinaryIO:
-        if self._local:
-            return open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644), "wb")
-        return self.fs.open(tmp, "wb")
 
     def write_bytes(self, name: str, data: bytes) -> str:
         """Write ``data`` atomically to ``<root>/<name>`` (run-level, no manifest); returns its path."""
@@ -292,6 +269,46 @@ class RunStore:
         """The records of all finished JSONL shards of ``stage``, shard by shard in index order."""
         for index in self.done_indices(stage):
             yield from self.read_jsonl(stage, index)
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, fs: AbstractFileSystem | None = None) -> Iterator[BinaryIO]:
+    """A binary file to write ``path`` through, so that a reader sees the old file or the whole new one.
+
+    The block writes to a hidden temporary name in the same folder (created if missing); when it ends
+    without an error the file is flushed, fsynced and renamed to ``path`` (replacing an older copy),
+    and the folder is fsynced. On any error the temporary file is removed and ``path`` is untouched.
+    ``path``: a local path or an fsspec URL (``s3://...``); with ``fs``, a path on that filesystem.
+    The one writer of every file that must survive a crash: shards, markers, run state, checkpoints.
+    """
+    if fs is None:
+        fs, path = fsspec.core.url_to_fs(os.fspath(path))
+    path = os.fspath(path)
+    local = isinstance(fs, LocalFileSystem)
+    folder, name = posixpath.split(path)
+    tmp = posixpath.join(folder, f".{name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    fs.makedirs(folder, exist_ok=True)
+    try:
+        with _open_tmp(fs, tmp, local) as f:
+            yield f
+            if local:
+                f.flush()
+                os.fsync(f.fileno())
+        if local:
+            os.replace(tmp, path)  # atomic on POSIX, replaces an older copy
+            _fsync_dir(folder)
+        else:
+            fs.mv(tmp, path)  # object stores: the object appears whole
+    except BaseException:
+        if fs.exists(tmp):
+            fs.rm(tmp)
+        raise
+
+
+def _open_tmp(fs: AbstractFileSystem, tmp: str, local: bool) -> BinaryIO:
+    if local:  # O_EXCL: never write into a file another writer holds
+        return open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644), "wb")
+    return fs.open(tmp, "wb")
 
 
 def _chunks(data: bytes | bytearray | memoryview) -> Iterator[bytes]:

@@ -25,11 +25,11 @@ import mujoco
 import numpy as np
 from PIL import Image
 
-from ela.sim.actions import Action, Vocabulary
-from ela.sim.arm import Arm, EECommand, MoveResult
-from ela.sim.scene import build_scene
+from ela.sim.cliprt.actions import Action, Vocabulary
 from ela.sim.tasks import make_task
 from ela.sim.tasks.episode import names_graph
+from ela.sim.world.arm import Arm, EECommand, MoveResult
+from ela.sim.world.scene import build_scene
 
 START_DRAWS = 20  # scenes a reset draws (the seed, then seeds derived from it) for one that is not solved yet
 PROPRIO = (

@@ -16,7 +16,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 # open_clip (through triton) and Mesa's llvmpipe each bring an LLVM; importing open_clip after MuJoCo
 # has rendered with EGL crashes the process, so every test process loads it first.
-import ela.models.clip  # noqa: E402, F401
+import ela.models.clip.model  # noqa: E402, F401
 
 
 @pytest.fixture(autouse=True)
@@ -68,3 +68,17 @@ def ray_local() -> Iterator[object]:
         yield ray
     finally:
         ray.shutdown()
+
+
+@pytest.fixture
+def chat() -> Iterator[object]:
+    """An OpenAI-compatible chat endpoint on 127.0.0.1 (tests/chat_server.py), serving for one test."""
+    import threading
+
+    from chat_server import ChatServer
+
+    server = ChatServer()
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield server
+    server.shutdown()
+    server.server_close()

@@ -14,6 +14,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("platform", "sim", "models", "workers", "orchestration")
+METHODS = ("gst", "prograsp", "cliprt")  # each has a package in every layer but platform (DESIGN.md)
 DATA_SUFFIXES = (".json", ".yaml", ".xml", ".txt")  # pyproject's package-data patterns
 # layer -> the ela layers it may import (DESIGN.md: platform <- sim, models <- workers <- orchestration)
 ALLOWED = {
@@ -187,3 +188,45 @@ def test_the_checker_sees_relative_and_dynamic_imports():
     assert {"ela.models", "ela.orchestration.cli", "ela.sim", "ela.sim.scene", "ela.workers.x"} <= found
     deeper = {m for _, m in imported_modules(Path("sim/tasks/probe.py"), "from ...models import x")}
     assert "ela.models" in deeper and "ela.sim.models" not in deeper
+
+
+# ---- a package per method in each layer ------------------------------------------------------
+
+
+@pytest.mark.parametrize("layer", LAYERS[1:])
+def test_every_layer_has_a_package_per_method(layer):
+    missing = [m for m in METHODS if not (ROOT / layer / m / "__init__.py").is_file()]
+    assert not missing, f"{layer}/ lacks the method packages {missing}"
+
+
+def test_no_flat_method_modules_at_layer_level():
+    # gst_*.py / cliprt_*.py / prograsp_*.py beside the packages is the old flat house; entry points excepted
+    entry_points = {
+        "orchestration/gst_iter.py",
+        "orchestration/prograsp_eval.py",
+        "orchestration/cliprt_ablation.py",
+    }
+    flat = [
+        rel.as_posix()
+        for rel in layer_files((".py",))
+        if len(rel.parts) == 2 and rel.stem.split("_")[0] in METHODS and rel.as_posix() not in entry_points
+    ]
+    assert not flat, f"method modules outside their method's package: {flat}"
+
+
+def test_methods_do_not_import_each_other():
+    def check(layer: str, module: str, rel: Path) -> str | None:
+        own = rel.parts[1] if len(rel.parts) > 2 and rel.parts[1] in METHODS else None
+        parts = module.split(".")
+        other = parts[2] if len(parts) > 2 and parts[0] == "ela" and parts[2] in METHODS else None
+        if own and other and other != own:
+            return f"{own} code imports {other}: move the shared piece to its layer's top level"
+        return None
+
+    found = [
+        f"{rel}:{line}: imports {module} ({problem})"
+        for rel in layer_files((".py",))
+        for line, module in imported_modules(rel)
+        if (problem := check(rel.parts[0], module, rel))
+    ]
+    assert not found, "\n".join(found)

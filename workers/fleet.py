@@ -25,6 +25,7 @@ class FleetReport:
     results: dict[int, Any] = field(default_factory=dict)  # shard index → what the worker returned
     skipped: list[int] = field(default_factory=list)  # shards already done before this run
     restarts: int = 0  # actors replaced after they died
+    peak_in_flight: int = 0  # most tasks submitted and not yet collected at once (the backpressure cap holds)
 
 
 def run_fleet(
@@ -42,9 +43,14 @@ def run_fleet(
 
     ``make_actor(slot)`` builds one actor handle (also to replace a dead one). ``on_result(index,
     result, finished, total)`` is called as shards finish (for progress bars and telemetry).
-    A shard whose actor dies is resubmitted on the replacement, up to ``max_restarts`` replacements
-    in all; then the error propagates.
+    At most ``max_in_flight_per_actor`` tasks per actor are submitted and not yet collected. A shard
+    whose actor dies is resubmitted on the replacement, up to ``max_restarts`` replacements in all;
+    then the error propagates. The fleet's actors are killed when it returns or raises.
     """
+    if max_in_flight_per_actor < 1:  # nothing could be submitted: the loop would wait forever
+        raise ValueError(
+            f"run_fleet({method!r}): max_in_flight_per_actor is {max_in_flight_per_actor}, not >= 1"
+        )
     report = FleetReport()
     todo = []
     for index in shards:
@@ -66,34 +72,39 @@ def run_fleet(
         ref = getattr(actors[slot], method).remote(*args(index))
         in_flight[ref] = (index, slot)
         load[slot] += 1
+        report.peak_in_flight = max(report.peak_in_flight, len(in_flight))
 
-    while queue or in_flight:
-        while queue and len(in_flight) < max_in_flight_per_actor * len(actors):
-            submit(queue.pop())
-        ready, _ = ray.wait(list(in_flight), num_returns=1)
-        ref = ready[0]
-        index, slot = in_flight.pop(ref)
-        load[slot] -= 1
-        try:
-            result = ray.get(ref)
-        except DEAD as err:
-            if report.restarts >= max_restarts:
-                raise
-            report.restarts += 1
-            log.warning("actor %d died on shard %d (%s); replacing it", slot, index, type(err).__name__)
-            # every shard still on the dead actor fails too: requeue them all with this one
-            lost = [r for r, (_, s) in in_flight.items() if s == slot]
-            queue.append(index)
-            for r in lost:
-                queue.append(in_flight.pop(r)[0])
-            load[slot] = 0
-            ray.kill(actors[slot], no_restart=True)
-            actors[slot] = make_actor(slot)
-            continue
-        report.results[index] = result
-        finished += 1
-        if on_result is not None:
-            on_result(index, result, finished, total)
-    for actor in actors.values():
-        ray.kill(actor, no_restart=True)
+    def replace(slot: int, index: int, err: Exception) -> None:
+        """Actor ``slot`` died on shard ``index``: requeue it and every other shard still on that
+        actor (they fail too), on a fresh actor in the same slot."""
+        report.restarts += 1
+        log.warning("actor %d died on shard %d (%s); replacing it", slot, index, type(err).__name__)
+        queue.append(index)
+        queue.extend(in_flight.pop(r)[0] for r in [r for r, (_, s) in in_flight.items() if s == slot])
+        load[slot] = 0
+        ray.kill(actors[slot], no_restart=True)
+        actors[slot] = make_actor(slot)
+
+    try:
+        while queue or in_flight:
+            while queue and len(in_flight) < max_in_flight_per_actor * len(actors):
+                submit(queue.pop())
+            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            ref = ready[0]
+            index, slot = in_flight.pop(ref)
+            load[slot] -= 1
+            try:
+                result = ray.get(ref)
+            except DEAD as err:
+                if report.restarts >= max_restarts:
+                    raise
+                replace(slot, index, err)
+                continue
+            report.results[index] = result
+            finished += 1
+            if on_result is not None:
+                on_result(index, result, finished, total)
+    finally:
+        for actor in actors.values():
+            ray.kill(actor, no_restart=True)
     return report

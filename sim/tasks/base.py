@@ -16,10 +16,10 @@ import math
 
 import numpy as np
 
-from ela.sim.actions import Action, Vocabulary
-from ela.sim.arm import HOME_ROT, Arm, rot_angle_deg, rpy_delta_matrix
-from ela.sim.objects import get_category
-from ela.sim.std import StdConstraints
+from ela.sim.cliprt.actions import Action, Vocabulary
+from ela.sim.cliprt.std import StdConstraints
+from ela.sim.world.arm import HOME_ROT, Arm, rot_angle_deg, rpy_delta_matrix
+from ela.sim.world.objects import get_category
 
 POS_STEPS = (0.20, 0.10, 0.05, 0.01)  # m, the vocabulary's translation steps, largest first
 ROT_STEPS = (90.0, 45.0, 15.0, 5.0)  # deg

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
-from ela.sim.std import StdConstraints
+from ela.sim.cliprt.std import StdConstraints
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 START_OPENNESS = (0.25, 0.45)  # fraction of the hinge's travel (110 deg) the lid starts at
 PRESS_BACK = 0.115  # m, the press point lies this far in front of the hinge

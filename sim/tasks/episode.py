@@ -6,9 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ela.sim.arm import Arm
-from ela.sim.scene import build_scene
 from ela.sim.tasks.base import Task
+from ela.sim.world.arm import Arm
+from ela.sim.world.scene import build_scene
 
 
 @dataclass

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.arm import HOME_ROT, rpy_delta_matrix
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.arm import HOME_ROT, rpy_delta_matrix
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 LIFT_Z = 0.16  # m, TCP height at which the cup is turned over
 APPROACH = 0.10  # m, the side grasp starts this far behind (-x of) the cup's centre

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
 from ela.sim.tasks.flip import Flip
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 HIDDEN = ("eraser", "battery", "dice")  # small and flat enough to go under an upturned cup
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 LIFT_Z = 0.12  # m, TCP height at which the cup is tilted
 TILT = -90.0  # deg of pitch before letting go ("tilt arm up": the fingers, open sideways, point forward)

@@ -3,10 +3,10 @@ and down, grasp the handle and pull it towards the robot."""
 
 from __future__ import annotations
 
-from ela.sim.arm import HOME_ROT, rpy_delta_matrix
-from ela.sim.scene import ObjectSpec, SceneSpec
-from ela.sim.std import StdConstraints
+from ela.sim.cliprt.std import StdConstraints
 from ela.sim.tasks import base
+from ela.sim.world.arm import HOME_ROT, rpy_delta_matrix
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 # "tilt arm up 90 degrees" then "roll arm 90 degrees clockwise": pointing forward, fingers vertical
 HANDLE_ROT = rpy_delta_matrix(90.0, 0.0, 0.0) @ rpy_delta_matrix(0.0, -90.0, 0.0) @ HOME_ROT

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.arm import HOME_ROT, rpy_delta_matrix
-from ela.sim.scene import ObjectSpec, SceneSpec
-from ela.sim.std import StdConstraints
+from ela.sim.cliprt.std import StdConstraints
 from ela.sim.tasks import base
+from ela.sim.world.arm import HOME_ROT, rpy_delta_matrix
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 SIDE_ROT = rpy_delta_matrix(0.0, -90.0, 0.0) @ HOME_ROT  # pointing forward, fingers side by side
 PAD_HALF = 0.012  # m, half the pads' thickness, vertical when pointing forward

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 TARGETS = ("block", "dice", "cup", "stamp", "can", "apple")  # graspable from above by the gripper
 DISTRACTORS = ("plate", "book", "ball", "sponge", "mug", "orange")

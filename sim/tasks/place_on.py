@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 HELD = ("block", "cup", "dice", "stamp")  # light enough to hold firmly from the top
 TARGETS = ("box",)

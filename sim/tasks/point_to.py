@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 CATEGORIES = ("mug", "apple", "banana", "block", "can", "ball", "phone", "toy_car", "bowl")
 HOVER = (0.02, 0.10)  # m, fingertips between these heights above the object's top count as pointing

@@ -3,8 +3,8 @@ it. Success is read from the pose: the held cup's mouth points down over the bow
 
 from __future__ import annotations
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 POUR_ROLL = 135.0  # deg of clockwise roll that empties the cup
 CLEAR = 0.06  # m, the cup's lowest point stays this far above the bowl's rim

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 PUSHED = ("block", "dice", "box")
 PUSH_Z = 0.025  # m, TCP height while pushing (fingertips 1 cm above the table)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 SLID = ("dice", "toy_car", "block")
 GOALS = ("rubber_duck", "eraser", "block", "mug")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ela.sim.scene import ObjectSpec, SceneSpec
 from ela.sim.tasks import base
+from ela.sim.world.scene import ObjectSpec, SceneSpec
 
 NEXT_TO = (0.06, 0.14)  # m, centre distance from the landmark that counts as "next to"
 OFFSET = 0.09  # m, where the teleoperator aims, beside the landmark along y

@@ -9,7 +9,14 @@ import open_clip
 import pytest
 import torch
 
-from ela.models.clip import (
+from ela.models.clip.contrastive import (
+    clip_contrastive_loss,
+    mean_rank,
+    recall_at_k,
+    retrieval_metrics,
+    zero_shot_accuracy,
+)
+from ela.models.clip.model import (
     ClipConfig,
     create_clip,
     encode_images,
@@ -18,14 +25,7 @@ from ela.models.clip import (
     register_ela_configs,
     save_checkpoint,
 )
-from ela.models.clip_train import ClipTrainer, TrainConfig
-from ela.models.contrastive import (
-    clip_contrastive_loss,
-    mean_rank,
-    recall_at_k,
-    retrieval_metrics,
-    zero_shot_accuracy,
-)
+from ela.models.clip.train import ClipTrainer, TrainConfig
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from ela.models.cliprt_bc import BCConfig, BCPolicy, BCTrainConfig, load_bc, save_bc, train_bc
+from ela.models.cliprt.bc import BCConfig, BCPolicy, BCTrainConfig, load_bc, save_bc, train_bc
 
 
 def _samples(n: int = 32) -> list[dict]:

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from ela.models.cliprt import CLIPRT_PROMPT, cil_labels, contrastive_imitation_loss, format_prompt
+from ela.models.cliprt.loss import CLIPRT_PROMPT, cil_labels, contrastive_imitation_loss, format_prompt
 
 
 def _double_loop(context, action, action_ids, scale, bias=0.0) -> float:

@@ -12,9 +12,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ela.models.clip import ClipConfig, create_clip, save_checkpoint
-from ela.models.cliprt import contrastive_imitation_loss, format_prompt
-from ela.models.cliprt_model import (
+from ela.models.clip.model import ClipConfig, create_clip, save_checkpoint
+from ela.models.cliprt.loss import contrastive_imitation_loss, format_prompt
+from ela.models.cliprt.model import (
     CLIPRT,
     CLIPRTConfig,
     load_cliprt,

@@ -116,7 +116,7 @@ def test_checkpoint_round_trip(tmp_path):
 def test_length_batches_cover_every_example_once_and_group_similar_lengths():
     import random
 
-    from ela.models.gst import length_batches
+    from ela.models.gst.data import length_batches
 
     lengths = [random.Random(i).randrange(5, 200) for i in range(1000)]
     batches = length_batches(lengths, 32, random.Random(0), pool=10)

@@ -8,7 +8,7 @@ import torch
 from scipy.stats import multivariate_normal
 from sklearn.covariance import ledoit_wolf
 
-from ela.models.iir import (
+from ela.models.gst.iir import (
     GaussianModel,
     IIRConfig,
     fit_gaussian,

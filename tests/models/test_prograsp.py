@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ela.models.prograsp import (
+from ela.models.prograsp.pragmatic import (
     GroundingFns,
     PragmaticConfig,
     pragmatic_dialog,

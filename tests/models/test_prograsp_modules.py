@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from ela.models.dialog import DialogModel, DialogModelConfig
-from ela.models.prograsp_modules import (
+from ela.models.prograsp.modules import (
     COLOUR,
     COLOUR_BINS,
     GEOMETRY,

@@ -10,11 +10,11 @@ import pytest
 from jobs import job_env, submit_to_cluster
 from mlflow.tracking import MlflowClient
 
-from ela.models.cliprt_model import read_cliprt
+from ela.models.cliprt.model import read_cliprt
+from ela.orchestration.cliprt.report import success_chart, summary_table, task_order
 from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
-from ela.orchestration.cliprt_report import success_chart, summary_table, task_order
 from ela.platform.store import RunStore
-from ela.workers.cliprt_pretrain_data import COMMON_TASKS, read_sample_shards
+from ela.workers.cliprt.pretrain_data import COMMON_TASKS, read_sample_shards
 
 
 def test_presets_load_and_tasks_reach_every_stage():

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from ela.orchestration.gst_import import VisDialFiles, import_visdial
+from ela.orchestration.gst.visdial_import import VisDialFiles, import_visdial
 from ela.platform.store import RunStore
 from ela.platform.visdial import (
     NUM_OPTIONS,
@@ -14,7 +14,7 @@ from ela.platform.visdial import (
     write_dense,
     write_dialogs,
 )
-from ela.workers.gst_data import read_regions, read_scenes
+from ela.workers.gst.data import read_regions, read_scenes
 
 
 def _dialogs(ids):

@@ -8,7 +8,7 @@ import subprocess
 import sys
 import threading
 
-from ela.orchestration.monitor_cmd import StreamTable, human_size, summarize
+from ela.orchestration.commands.monitor import StreamTable, human_size, summarize
 from ela.platform.bus import Bus, BusConfig, Message
 
 

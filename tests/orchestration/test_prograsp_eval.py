@@ -13,8 +13,7 @@ from jobs import BIN, job_env, kill_after_stage, run_ok, submit_to_cluster
 from mlflow.tracking import MlflowClient
 from rich.console import Console
 
-from ela.orchestration.prograsp_eval import parse
-from ela.orchestration.prograsp_report import (
+from ela.orchestration.prograsp.report import (
     accuracy,
     accuracy_table,
     answer_shares,
@@ -27,9 +26,10 @@ from ela.orchestration.prograsp_report import (
     split_results,
     sweep,
 )
+from ela.orchestration.prograsp_eval import parse
 from ela.platform.config import ConfigError
 from ela.platform.store import RunStore
-from ela.workers.prograsp_online import summarize
+from ela.workers.prograsp.online import summarize
 
 A, B, C = [0.0, 0.0, 10.0, 10.0], [20.0, 0.0, 30.0, 10.0], [40.0, 0.0, 50.0, 10.0]
 NEAR_A = [0.0, 0.0, 10.0, 9.0]  # IoU 0.9 with A: counts at 0.5, not at 0.9 (strictly greater)

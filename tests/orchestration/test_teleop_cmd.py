@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from ela.platform.recorder import read_messages
-from ela.workers.collect import load_dataset
+from ela.workers.cliprt.collect import load_dataset
 
 LINES = ["move arm left by 5cm", "undo", "sing a song", "raise arm up by 10cm", "done"]
 

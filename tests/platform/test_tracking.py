@@ -10,7 +10,7 @@ import matplotlib
 import pytest
 from mlflow.tracking import MlflowClient
 
-from ela.orchestration.ui_cmd import ui_command
+from ela.orchestration.commands.ui import ui_command
 from ela.platform.tracking import PARENT_TAG, Tracker, artifact_root, tracking_uri
 
 matplotlib.use("Agg")

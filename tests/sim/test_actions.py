@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from ela.sim.actions import Action, Vocabulary, supervision_from_delta
+from ela.sim.cliprt.actions import Action, Vocabulary, supervision_from_delta
 
 
 @pytest.fixture(scope="module")

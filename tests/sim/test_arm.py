@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from ela.sim import arm as A
+from ela.sim.world import arm as A
 
 
 @pytest.fixture

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ela.sim.grasp import GraspTargetConfig, depth_points, points_in_box, ransac_plane, target_from_box
+from ela.sim.prograsp.grasp_target import (
+    GraspTargetConfig,
+    depth_points,
+    points_in_box,
+    ransac_plane,
+    target_from_box,
+)
 
 H = W = 80
 PITCH = 0.005  # metres between neighbouring pixels' points

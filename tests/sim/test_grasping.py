@@ -1,14 +1,14 @@
-"""Object grasping (sim/grasping.py): ground-truth boxes lift their objects, wrong boxes do not."""
+"""Object grasping (sim/prograsp/grasping.py): ground-truth boxes lift their objects, wrong boxes do not."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ela.sim.arm import Arm
-from ela.sim.grasping import GraspConfig, _wrist_for, grasp_box, largest_cluster, plan_grasp
-from ela.sim.scene import ObjectSpec, SceneSpec, build_scene
+from ela.sim.prograsp.grasping import GraspConfig, _wrist_for, grasp_box, largest_cluster, plan_grasp
 from ela.sim.tasks.base import layout, object_bottom
+from ela.sim.world.arm import Arm
+from ela.sim.world.scene import ObjectSpec, SceneSpec, build_scene
 
 # (category, size) graspable from above by the gripper (opening 10.4 cm): cans, cups, boxes, fruit...
 GRASPABLE = [("can", "medium"), ("cup", "medium"), ("box", "small"), ("apple", "medium"),
@@ -37,7 +37,7 @@ def test_ground_truth_boxes_lift_their_objects():
         results.append((category, r.success))
         if r.success:
             assert r.lifted_object_id == 0 and object_bottom(scene, 0) > GraspConfig().min_lift
-            # the fingers close on the object's top centre; sim/grasp.py's mean point is near it
+            # the fingers close on the object's top centre; grasp_target.py's mean point is near it
             assert np.linalg.norm(np.array(r.grasp_xyz[:2]) - centre[:2]) < 0.03
             assert np.linalg.norm(np.array(r.target_xyz[:2]) - centre[:2]) < 0.06
         scene.close()

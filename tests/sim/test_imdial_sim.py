@@ -10,10 +10,10 @@ import pytest
 from PIL import Image
 
 from ela.platform.imdial import SPLITS, read_split, write_split
-from ela.sim.imdial_sim import generate_imdial_sim, read_scenes, scene_spec_from_json
-from ela.sim.intentions import load_intentions
-from ela.sim.scene import build_scene
-from ela.sim.sim_user import SimUser, answer_kind
+from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes, scene_spec_from_json
+from ela.sim.prograsp.intentions import load_intentions
+from ela.sim.prograsp.sim_user import SimUser, answer_kind
+from ela.sim.world.scene import build_scene
 
 SIZES = {"train": 10, "val": 4, "test-seen": 6, "test-unseen": 6, "test-cluttered": 6}
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from ela.sim.intentions import DEFAULT_PATH, IntentionTableError, load_intentions
-from ela.sim.objects import CATEGORIES
-from ela.sim.sim_user import parse_mention
+from ela.sim.prograsp.intentions import DEFAULT_PATH, IntentionTableError, load_intentions
+from ela.sim.prograsp.sim_user import parse_mention
+from ela.sim.world.objects import CATEGORIES
 
 
 def test_table_has_thirty_intentions_over_known_categories():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ela.sim.objects import CATEGORIES, COLORS, SIZE_SCALES, get_category
-from ela.sim.scene import ObjectSpec, SceneSpec, build_scene
+from ela.sim.world.objects import CATEGORIES, COLORS, SIZE_SCALES, get_category
+from ela.sim.world.scene import ObjectSpec, SceneSpec, build_scene
 
 
 def test_registry_has_forty_categories_with_valid_palettes():
@@ -61,7 +61,7 @@ def _signed_volume(verts: np.ndarray, faces: np.ndarray) -> float:
 
 
 def test_generated_meshes_are_closed_and_face_outwards():
-    from ela.sim import meshgen as mg
+    from ela.sim.world import meshgen as mg
 
     r, h = 0.03, 0.1
     cyl = mg.revolve([(0, 0), (r, 0), (r, h), (0, h)], segments=64)

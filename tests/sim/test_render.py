@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ela.sim.objects import get_category
-from ela.sim.perception import (
+from ela.sim.world.objects import get_category
+from ela.sim.world.perception import (
     boxes_from_segmentation,
     camera_intrinsics,
     camera_pose,
@@ -16,8 +16,8 @@ from ela.sim.perception import (
     intrinsics,
     project,
 )
-from ela.sim.render import RenderConfig, Renderer
-from ela.sim.scene import ObjectSpec, SceneSpec, build_scene, random_scene_spec
+from ela.sim.world.render import RenderConfig, Renderer
+from ela.sim.world.scene import ObjectSpec, SceneSpec, build_scene, random_scene_spec
 
 
 @pytest.fixture(scope="module")

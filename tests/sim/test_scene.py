@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from ela.sim import scene_spec as ss
-from ela.sim.fixtures import FIXTURE_KINDS
-from ela.sim.objects import get_category
-from ela.sim.perception import view_axes
-from ela.sim.scene import TABLE_AREA, ObjectSpec, SceneSpec, build_scene, random_scene_spec
+from ela.sim.world import scene_spec as ss
+from ela.sim.world.fixtures import FIXTURE_KINDS
+from ela.sim.world.objects import get_category
+from ela.sim.world.perception import view_axes
+from ela.sim.world.scene import TABLE_AREA, ObjectSpec, SceneSpec, build_scene, random_scene_spec
 
 
 @pytest.fixture(autouse=True)

@@ -7,8 +7,7 @@ import random
 
 import pytest
 
-from ela.sim.scene import ObjectSpec, SceneSpec, build_scene, random_scene_spec
-from ela.sim.sim_user import (
+from ela.sim.prograsp.sim_user import (
     POSITION_PHRASES,
     SimQuestioner,
     SimUser,
@@ -18,6 +17,7 @@ from ela.sim.sim_user import (
     parse_mention,
     resolve,
 )
+from ela.sim.world.scene import ObjectSpec, SceneSpec, build_scene, random_scene_spec
 
 
 def _graph(spec: SceneSpec) -> dict:

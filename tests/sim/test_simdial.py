@@ -2,7 +2,7 @@ import random
 
 import pytest
 
-from ela.sim.simdial import (
+from ela.sim.gst.simdial import (
     Fact,
     SimQuestioner,
     answer_options,
@@ -133,7 +133,7 @@ def test_plural():
 def test_truth_of_recovers_the_questioners_facts():
     """Every question the simulated questioner asks about uniquely named things is judged to the
     same truth by parsing the question alone (the basis of the automated human evaluation)."""
-    from ela.sim.simdial import truth_of
+    from ela.sim.gst.simdial import truth_of
 
     graph = _graph()
     judged = 0

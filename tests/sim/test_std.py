@@ -7,7 +7,7 @@ import random
 import numpy as np
 import pytest
 
-from ela.sim.std import find_waypoints, split_segments
+from ela.sim.cliprt.std import find_waypoints, split_segments
 
 
 def _steps(*moves: tuple[int, float]) -> list[list[float]]:
@@ -127,8 +127,8 @@ def test_segments_cover_the_episode():
 
 # ---- diversification and recovery plans ----
 
-from ela.sim.actions import Vocabulary  # noqa: E402
-from ela.sim.std import StdConfig, arrays_from_actions, decompose, plan_trajectory  # noqa: E402
+from ela.sim.cliprt.actions import Vocabulary  # noqa: E402
+from ela.sim.cliprt.std import StdConfig, arrays_from_actions, decompose, plan_trajectory  # noqa: E402
 
 VOCAB = Vocabulary.default()
 
@@ -237,7 +237,7 @@ def pick_demo():
 
 
 def test_augmented_trajectories_record_recoveries_not_deviations(pick_demo):
-    from ela.sim.std import augment_demonstration
+    from ela.sim.cliprt.std import augment_demonstration
 
     env, start, start_rgb, ids = pick_demo
     cfg = StdConfig(trajectories=2, seed=3)
@@ -282,8 +282,8 @@ def test_lift_first_orders_each_segment():
 
 
 def test_place_task_plans_start_closed():
+    from ela.sim.cliprt.std import augment_demonstration
     from ela.sim.env import TabletopEnv
-    from ela.sim.std import augment_demonstration
 
     env = TabletopEnv(task="place_on", image_size=32)
     env.reset(seed=0)
@@ -300,7 +300,7 @@ def test_place_task_plans_start_closed():
 
 # ---- task constraints: approach and departure waypoints, held segments, rotation order ----
 
-from ela.sim.std import (  # noqa: E402
+from ela.sim.cliprt.std import (  # noqa: E402
     StdConstraints,
     approach_starts,
     constrained_waypoints,
@@ -390,8 +390,8 @@ def test_tasks_declare_their_constraints():
 
 
 def test_open_drawer_trajectories_keep_the_handle():
+    from ela.sim.cliprt.std import augment_demonstration
     from ela.sim.env import TabletopEnv
-    from ela.sim.std import augment_demonstration
 
     env = TabletopEnv(task="open_drawer", image_size=32)
     env.reset(seed=12000)

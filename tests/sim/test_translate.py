@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import random
-import threading
-import time
 import warnings
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 import pytest
 
-from ela.sim.actions import Vocabulary
-from ela.sim.llm_translate import (
+from ela.sim.cliprt.actions import Vocabulary
+from ela.sim.cliprt.llm_translate import (
     TELEOP_PROMPT,
     LLMAnswerError,
     LLMFallbackWarning,
@@ -24,9 +20,9 @@ from ela.sim.llm_translate import (
     make_translator,
     parse_command,
 )
-from ela.sim.paraphrase_gen import FIG_5_3, generate
-from ela.sim.paraphrases import Paraphrases
-from ela.sim.translate import RuleTranslator, UntranslatedPhraseWarning
+from ela.sim.cliprt.paraphrase_gen import FIG_5_3, generate
+from ela.sim.cliprt.paraphrases import Paraphrases
+from ela.sim.cliprt.translate import RuleTranslator, UntranslatedPhraseWarning
 
 # ---- RuleTranslator ----
 
@@ -242,50 +238,9 @@ def test_write_then_load_round_trips(table, tmp_path):
 # ---- LLMTranslator against a real HTTP server on 127.0.0.1 ----
 
 
-class _ChatServer(ThreadingHTTPServer):
-    daemon_threads = True
-
-    def __init__(self):
-        super().__init__(("127.0.0.1", 0), _ChatHandler)
-        self.requests: list[dict] = []
-        self.status, self.content, self.delay_s, self.raw_body = 200, str([0.0] * 7), 0.0, None
-
-    def handle_error(self, request, client_address):
-        pass  # the slow test's client hangs up before the answer; that is the point
-
-
-class _ChatHandler(BaseHTTPRequestHandler):
-    def do_POST(self):
-        body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-        server: _ChatServer = self.server
-        server.requests.append({"path": self.path, "headers": dict(self.headers), "body": body})
-        time.sleep(server.delay_s)
-        answer = {"choices": [{"index": 0, "message": {"role": "assistant", "content": server.content}}]}
-        payload = (server.raw_body or json.dumps(answer)).encode()
-        self.send_response(server.status)
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(payload)))
-        self.end_headers()
-        self.wfile.write(payload)
-
-    def log_message(self, *args):
-        pass
-
-
-@pytest.fixture
-def chat():
-    server = _ChatServer()
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield server
-    server.shutdown()
-    server.server_close()
-
-
 def _translator(chat, monkeypatch, **overrides) -> LLMTranslator:
     monkeypatch.setenv("ELA_TEST_LLM_KEY", "sk-test-123")
-    host, port = chat.server_address
-    cfg = dict(base_url=f"http://{host}:{port}/v1", model="tiny-teleop", api_key_env="ELA_TEST_LLM_KEY")
+    cfg = dict(base_url=chat.base_url, model="tiny-teleop", api_key_env="ELA_TEST_LLM_KEY")
     cfg.update(overrides)
     return LLMTranslator(LLMTranslatorConfig(**cfg))
 
@@ -389,7 +344,7 @@ def test_make_translator_names_the_known_kinds():
 
 
 def test_generator_command_line_writes_a_loadable_table(tmp_path, capsys):
-    from ela.sim.paraphrase_gen import main
+    from ela.sim.cliprt.paraphrase_gen import main
 
     out = tmp_path / "p.yaml"
     assert main(["--seed", "1", "--per-action", "15", "--out", str(out)]) == 0

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 import torch
 
-from ela.models.clip import ClipConfig, save_checkpoint
-from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, load_cliprt, save_cliprt, state_hash
-from ela.workers.cliprt_learner import (
+from ela.models.clip.model import ClipConfig, save_checkpoint
+from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, load_cliprt, save_cliprt, state_hash
+from ela.workers.cliprt.learner import (
     CliprtLearner,
     LearnerConfig,
     NonFiniteLoss,
     build_model,
     train_cliprt,
 )
-from ela.workers.cliprt_samples import ImageLoader, as_samples, check_samples, split_heldout
+from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, split_heldout
 
 TEXTS = ["move arm left", "move arm right", "move arm up", "move arm down"]
 PARAPHRASES = ["shift the arm to the left", "go right", "raise the arm", "lower the arm"]
@@ -165,7 +165,7 @@ def test_bad_backbone_fails_before_training(tmp_path: Path):
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(pretrained=str(tmp_path / "missing.pt"))), cfg)
     other = tmp_path / "other.pt"
-    from ela.models.clip import create_clip
+    from ela.models.clip.model import create_clip
 
     save_checkpoint(create_clip(ClipConfig(image_size=64))[0], ClipConfig(image_size=64), other)
     with pytest.raises(ValueError, match="other.pt"):
@@ -215,7 +215,7 @@ def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_l
 
 
 def test_a_bad_init_checkpoint_fails_before_training(tmp_path: Path):
-    from ela.models.clip import create_clip
+    from ela.models.clip.model import create_clip
 
     def start(path: Path) -> None:
         cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path), init_checkpoint=str(path))

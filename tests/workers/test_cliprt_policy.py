@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from ela.models.clip import ClipConfig
-from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, save_cliprt
-from ela.sim.actions import Vocabulary
-from ela.workers.cliprt_learner import CliprtLearner, LearnerConfig
-from ela.workers.cliprt_policy import NaivePolicy, Policy
+from ela.models.clip.model import ClipConfig
+from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, save_cliprt
+from ela.sim.cliprt.actions import Vocabulary
+from ela.workers.cliprt.learner import CliprtLearner, LearnerConfig
+from ela.workers.cliprt.policy import NaivePolicy, Policy
 
 SIZE = 32
 
@@ -135,7 +135,7 @@ def test_policy_from_checkpoint_returns_vocabulary_ids(model, tmp_path):
 
 
 def test_bench_policy_prints_both_rates_and_same_choices(capsys):
-    from ela.orchestration import bench_policy
+    from ela.orchestration.bench import policy as bench_policy
 
     parser = argparse.ArgumentParser()
     bench_policy.configure(parser)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from ela.platform.store import RunStore
-from ela.sim.actions import Vocabulary, supervision_from_delta
+from ela.sim.cliprt.actions import Vocabulary, supervision_from_delta
 from ela.sim.env import TabletopEnv
-from ela.workers.cliprt_pretrain_data import (
+from ela.workers.cliprt.pretrain_data import (
     COMMON_TASKS,
     NOVEL_TASKS,
     PretrainDataConfig,
@@ -19,7 +19,7 @@ from ela.workers.cliprt_pretrain_data import (
     task_samples,
     tcp_state,
 )
-from ela.workers.cliprt_samples import ImageLoader
+from ela.workers.cliprt.samples import ImageLoader
 
 SMALL = dict(scripted_episodes=1, exploratory_episodes=1, exploratory_steps=6, image_size=64)
 

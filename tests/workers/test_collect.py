@@ -1,13 +1,15 @@
 """Scripted collection on a real local Ray: MCAP episodes, npz frames, the dataset index, load_dataset."""
 
+import re
+
 import numpy as np
 import pytest
 
 from ela.platform.recorder import read_messages
 from ela.platform.store import RunStore
+from ela.sim.cliprt.translate import RuleTranslator
 from ela.sim.env import TabletopEnv, teleop_episode
-from ela.sim.translate import RuleTranslator
-from ela.workers.collect import (
+from ela.workers.cliprt.collect import (
     EPISODES,
     CollectConfig,
     collect_dataset,
@@ -80,7 +82,7 @@ def test_load_dataset_names_a_missing_episode_file(ray_local, tmp_path):
 def test_ela_collect_prints_the_sizes_per_task(ray_local, ela_home, capsys):
     import argparse
 
-    from ela.orchestration import collect_cmd
+    from ela.orchestration.cliprt import collect as collect_cmd
 
     parser = argparse.ArgumentParser()
     collect_cmd.configure(parser)
@@ -113,3 +115,22 @@ def test_ela_collect_prints_the_sizes_per_task(ray_local, ela_home, capsys):
         str(std_steps),
         str(human + std_steps),
     ]
+
+
+def test_ela_collect_sends_supervisions_to_the_llm_it_is_given(ray_local, ela_home, chat):
+    """--translator llm --llm-base-url URL --llm-model NAME reach the requests the actors send."""
+    import argparse
+
+    from ela.orchestration.cliprt import collect as collect_cmd
+
+    rules = RuleTranslator()  # the endpoint's "model" reads each supervision with the rules
+    chat.answer = lambda prompt: str(rules.translate(re.search(r"supervision, (.*)\.$", prompt).group(1)))
+    parser = argparse.ArgumentParser()
+    collect_cmd.configure(parser)
+    argv = ["--tasks", "point_to", "--episodes", "1", "--image-size", "32", "--std-trajectories", "0"]
+    argv += ["--translator", "llm", "--llm-base-url", chat.base_url, "--llm-model", "tiny-teleop"]
+    assert collect_cmd.run(parser.parse_args([*argv, "--run-id", "llm"])) == 0
+    (record,) = read_index(ela_home / "runs" / "llm" / "dataset.jsonl")
+    assert record["success"] and len(chat.requests) == record["steps"] > 0
+    assert {r["body"]["model"] for r in chat.requests} == {"tiny-teleop"}
+    assert {r["path"] for r in chat.requests} == {"/v1/chat/completions"}

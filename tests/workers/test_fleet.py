@@ -2,7 +2,9 @@
 
 import os
 
+import pytest
 import ray
+from ray.exceptions import RayActorError
 
 from ela.platform.store import RunStore
 from ela.workers.fleet import run_fleet
@@ -10,14 +12,18 @@ from ela.workers.fleet import run_fleet
 
 @ray.remote(num_cpus=0.5, max_restarts=0)
 class SquareWorker:
-    """Writes shard i = the squares of 10i..10i+9; dies once on ``die_on`` (marker file)."""
+    """Writes shard i = the squares of 10i..10i+9; dies once on ``die_on`` (marker file); raises on
+    ``fail_on``."""
 
-    def __init__(self, store: RunStore, die_on: int | None = None, marker: str | None = None):
-        self.store, self.die_on, self.marker = store, die_on, marker
+    def __init__(self, store: RunStore, die_on: int | None = None, marker: str | None = None,
+                 fail_on: int | None = None):  # fmt: skip
+        self.store, self.die_on, self.marker, self.fail_on = store, die_on, marker, fail_on
 
     def process(self, index: int) -> int:
         if self.store.is_done("squares", index):
             return 0
+        if index == self.fail_on:
+            raise ValueError(f"shard {index}: bad input")
         if index == self.die_on and not os.path.exists(self.marker):
             open(self.marker, "w").close()
             os._exit(1)  # a crash mid-shard: nothing written
@@ -36,6 +42,7 @@ def test_every_shard_once_and_a_rerun_skips_them(ray_local, tmp_path):
     store = RunStore("fleet-a", home=str(tmp_path))
     report = _run(store, range(8))
     assert sorted(report.results) == list(range(8)) and report.restarts == 0
+    assert 1 <= report.peak_in_flight <= 2 * 2  # backpressure: two tasks per actor at most
     assert [m["index"] for m in store.manifest("squares")] == list(range(8))
     again = _run(store, range(8))
     assert again.skipped == list(range(8)) and not again.results
@@ -60,3 +67,21 @@ def test_more_actors_than_cpus_still_finish_every_shard(ray_local, tmp_path):
                        is_done=lambda i: store.is_done("squares", i))  # fmt: skip
     assert sorted(report.results) == list(range(8))
     assert store.done_indices("squares") == list(range(8))
+
+
+def test_an_error_propagates_and_the_fleet_kills_its_actors(ray_local, tmp_path):
+    store = RunStore("fleet-error", home=str(tmp_path))
+    made = []
+
+    def make(slot):
+        made.append(SquareWorker.remote(store, fail_on=2))
+        return made[-1]
+
+    with pytest.raises(ValueError, match="shard 2: bad input"):
+        run_fleet(make, "process", range(4), n_actors=2)
+    assert len(made) == 2
+    for actor in made:
+        with pytest.raises(RayActorError):
+            ray.get(actor.process.remote(9), timeout=30)
+    with pytest.raises(ValueError, match="max_in_flight_per_actor is 0"):
+        run_fleet(make, "process", range(4), n_actors=2, max_in_flight_per_actor=0)

@@ -12,8 +12,8 @@ from ela.models.decoding import SamplingConfig
 from ela.models.text import WordTokenizer
 from ela.platform.store import RunStore
 from ela.workers.fleet import run_fleet
-from ela.workers.gst import DialogLearner, DialogTrainConfig
-from ela.workers.gst_actors import GenerationActor
+from ela.workers.gst.actors import GenerationActor
+from ela.workers.gst.roles import DialogLearner, DialogTrainConfig
 
 COLORS = ["red", "green", "blue", "yellow"]
 STAGE, ROUNDS, SEED = "silver/iter1", 3, 7919

@@ -4,9 +4,9 @@ substitutes synonyms for the question's objects."""
 import torch
 
 from ela.models.dialog import DialogModel, DialogModelConfig
-from ela.models.mlm import random_token_attack, train_mlm
+from ela.models.gst.mlm import random_token_attack, train_mlm
 from ela.models.text import WordTokenizer
-from ela.workers.gst_robustness import (
+from ela.workers.gst.robustness import (
     RobustnessEvaluator,
     coreference_attack,
     load_synonyms,
@@ -35,7 +35,7 @@ def test_fgsm_moves_every_region_by_epsilon_along_the_relevance_weighted_gradien
     d, t = ev.items[0]
     image = torch.stack([ev.regions[d["image_id"]]])
     context = torch.tensor([ev._context(d, t, None)])
-    from ela.models.gst import pad, target_ids
+    from ela.models.gst.data import pad, target_ids
 
     options = pad([target_ids(ev.tok, o, 25) for o in d["rounds"][t]["options"]]).unsqueeze(0)
     rel = ev.relevance[:1]

@@ -4,7 +4,7 @@ import pytest
 from toy_dialogs import toy_world
 
 from ela.models.text import WordTokenizer
-from ela.workers.gst import (
+from ela.workers.gst.roles import (
     DialogLearner,
     DialogTrainConfig,
     PerplexityFilter,

@@ -7,16 +7,16 @@ import random
 import numpy as np
 import pytest
 
-from ela.models.clip import ClipConfig, create_clip, load_clip, save_checkpoint
-from ela.models.clip_train import TrainConfig
-from ela.orchestration.pretrain_clip_cmd import (
+from ela.models.clip.model import ClipConfig, create_clip, load_clip, save_checkpoint
+from ela.models.clip.train import TrainConfig
+from ela.orchestration.commands.pretrain_clip import (
     PretrainConfig,
     checkpoint_path,
     ensure_pretrained_clip,
     resolve_clip,
 )
 from ela.platform.tracking import Tracker
-from ela.sim.captions import (
+from ela.sim.world.captions import (
     SCENE_TEMPLATES,
     canonical_caption,
     category_prompt,
@@ -24,7 +24,7 @@ from ela.sim.captions import (
     scene_caption,
     visible_objects,
 )
-from ela.workers.clip_data import PairDataConfig, crop_square, load_split, scene_pairs
+from ela.workers.clip.data import PairDataConfig, crop_square, load_split, scene_pairs
 
 
 def _obj(i, category, color, box, visible=1.0):

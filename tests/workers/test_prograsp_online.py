@@ -1,4 +1,4 @@
-"""The online episode (workers/prograsp_online.py) on real IM-Dial-sim scenes, with stand-in modules.
+"""The online episode (workers/prograsp/online.py) on real IM-Dial-sim scenes, with stand-in modules.
 
 The stand-ins below are test fixtures, not the method: VG proposes the scene's plausible objects
 (the candidates of the instruction) with equal probability, Q-gen asks about a box by a description
@@ -18,13 +18,13 @@ import pytest
 
 # Imported before anything renders: open_clip pulls in triton, whose LLVM crashes the process when
 # Mesa's llvmpipe (EGL rendering) has loaded its own LLVM first.
-from ela.models.clip import ClipConfig, create_clip, save_checkpoint
-from ela.models.prograsp import GroundingFns
+from ela.models.clip.model import ClipConfig, create_clip, save_checkpoint
+from ela.models.prograsp.pragmatic import GroundingFns
 from ela.platform.store import RunStore
-from ela.sim.imdial_sim import generate_imdial_sim, read_scenes
-from ela.sim.sim_user import answer_kind, describe, label, parse_mention, resolve
-from ela.workers.prograsp_eval_actors import EvalConfig
-from ela.workers.prograsp_online import (
+from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes
+from ela.sim.prograsp.sim_user import answer_kind, describe, label, parse_mention, resolve
+from ela.workers.prograsp.evaluator import EvalConfig
+from ela.workers.prograsp.online import (
     OnlineConfig,
     box_iou,
     build_episode_scene,
@@ -33,8 +33,8 @@ from ela.workers.prograsp_online import (
     run_online_episode,
     summarize,
 )
-from ela.workers.prograsp_online_actors import STAGE, PrograspOnlineEvaluator
-from ela.workers.prograsp_train import FeatureConfig, ModuleTrainConfig, encode_split, train_module
+from ela.workers.prograsp.online_actors import STAGE, PrograspOnlineEvaluator
+from ela.workers.prograsp.train import ModuleTrainConfig, ProposalConfig, encode_split, train_module
 
 N_RECORDS = 5
 
@@ -143,8 +143,8 @@ import math
 import numpy as np
 # Imported before anything renders: open_clip pulls in triton, whose LLVM crashes the process when
 # Mesa's llvmpipe (EGL rendering) has loaded its own LLVM first.
-from ela.models.clip import ClipConfig, create_clip, save_checkpoint
-from ela.models.prograsp import GroundingFns
+from ela.models.clip.model import ClipConfig, create_clip, save_checkpoint
+from ela.models.prograsp.pragmatic import GroundingFns
 
 def make(image, boxes):
     """Test stand-in: VG proposes every box equally, Q-gen asks by box, A-int reads yes / no."""
@@ -253,7 +253,7 @@ def test_online_actor_runs_every_method_on_the_same_scene_once(trained, ela_home
     store = RunStore("online-test")
     ids = sorted(read_scenes(paths["test-seen"]))
     ev = PrograspOnlineEvaluator(store, *(str(ckpt / f"{m}.pt") for m in ("clip", "vg", "qgen", "aint")),
-                                 EvalConfig(), FeatureConfig(), OnlineConfig())  # fmt: skip
+                                 EvalConfig(), ProposalConfig(), OnlineConfig())  # fmt: skip
     assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 3
     assert ev.run_scene(1, paths["test-seen"], ids[1], True, 2, 0.9)["episodes"] == 3
     assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 0  # done: skipped

@@ -8,24 +8,26 @@ import numpy as np
 import pytest
 import torch
 
-from ela.models.clip import ClipConfig, create_clip, save_checkpoint
+from ela.models.clip.model import ClipConfig, create_clip, encode_images, save_checkpoint
 from ela.models.dialog import DialogModel
 from ela.models.metrics import iou
-from ela.models.prograsp_modules import GroundingScorer
+from ela.models.prograsp.modules import GroundingScorer, crop_boxes, pool_patches
 from ela.models.text import WordTokenizer
 from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
-from ela.sim.imdial_sim import generate_imdial_sim, read_scenes
-from ela.sim.sim_user import SimUser, answer_kind
-from ela.workers.prograsp_eval_actors import EvalConfig, PrograspEvaluator
-from ela.workers.prograsp_train import (
+from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes
+from ela.sim.prograsp.sim_user import SimUser, answer_kind
+from ela.workers.prograsp.evaluator import EvalConfig, PrograspEvaluator
+from ela.workers.prograsp.train import (
     ModuleTrainConfig,
+    ProposalConfig,
     counterfactual_rounds,
     dialog_examples,
     dialog_texts,
     encode_split,
     load_features,
     match_box,
+    proposal_features,
     simulated_questions,
     train_module,
 )
@@ -72,6 +74,23 @@ def test_features_hold_every_object_box_as_a_proposal(data) -> None:
             assert float(iou(f["boxes"][match_box(f, box)].numpy(), np.asarray(box))) == pytest.approx(1.0)
         target_obj = scenes[r.id]["target_id"]
         assert int(f["object_ids"][match_box(f, r.target)]) == target_obj
+
+
+def test_proposal_features_are_one_forward_pass_over_the_resized_crops() -> None:
+    from PIL import Image
+
+    torch.manual_seed(1)
+    model, _, _ = create_clip(ClipConfig())
+    image = np.random.default_rng(2).integers(0, 256, (128, 128, 3), dtype=np.uint8)
+    boxes = [(10.0, 12.0, 60.0, 50.0), (30.0, 40.0, 120.0, 110.0), (0.0, 0.0, 20.0, 24.0)]
+    feat = proposal_features(model, image, boxes, ProposalConfig(batch=2))  # two forward passes
+    crops = np.stack([np.asarray(Image.fromarray(c).resize((128, 128), Image.BILINEAR))
+                      for c in crop_boxes(image, boxes, ProposalConfig().crop_margin)])  # fmt: skip
+    want = encode_images(model, crops, patches=True)
+    assert torch.equal(feat["crops"], torch.from_numpy(want["global"]))
+    assert torch.equal(feat["patches"], torch.from_numpy(pool_patches(want["patch"], 4)))
+    assert torch.equal(feat["image"], torch.from_numpy(encode_images(model, image[None])["global"][0]))
+    assert feat["boxes"].shape == (3, 4) and feat["geometry"].shape == (3, 8)
 
 
 def test_examples_follow_eqs_4_3_and_4_4(data) -> None:

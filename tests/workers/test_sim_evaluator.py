@@ -8,13 +8,13 @@ import time
 import pytest
 import torch
 
-from ela.models.cliprt_bc import BCConfig, BCModel, save_bc
-from ela.models.cliprt_model import CLIPRT, CLIPRTConfig, save_cliprt
+from ela.models.cliprt.bc import BCConfig, BCModel, save_bc
+from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, save_cliprt
 from ela.platform.bus import Bus, BusConfig
 from ela.platform.recorder import read_messages
 from ela.sim.env import TabletopEnv, teleop_episode
 from ela.sim.tasks import TASKS
-from ela.workers.sim_evaluator import EvalConfig, SimEvaluator, evaluate, summarize
+from ela.workers.cliprt.evaluator import EvalConfig, SimEvaluator, evaluate, summarize
 
 
 @pytest.fixture(scope="module")

@@ -12,15 +12,15 @@ import ray
 
 from ela.platform.bus import Bus, BusConfig
 from ela.platform.store import RunStore
-from ela.sim.std import StdConfig, arrays_from_actions, constrained_waypoints, split_segments
+from ela.sim.cliprt.std import StdConfig, arrays_from_actions, constrained_waypoints, split_segments
 from ela.sim.tasks import TASKS
-from ela.workers.collect import CollectConfig, collect_dataset, load_dataset, read_index
-from ela.workers.std_workers import STD, STD_FRAMES, StdRunConfig, StdWorker, run_std
+from ela.workers.cliprt.collect import CollectConfig, collect_dataset, load_dataset, read_index
+from ela.workers.cliprt.std import STD, STD_FRAMES, StdRunConfig, StdWorker, run_std
 
 SIZE = 32  # px: the images matter for shapes here, not for the physics
 WAYPOINT_TOL_M = 0.02  # an augmented trajectory passes a waypoint when its TCP comes this close
 # Every task's augmented trajectories must all succeed on these demonstrations (one per task). Measured
-# over 10 episodes per task (30 trajectories, ela.sim.std with each task's StdConstraints): open_drawer,
+# over 10 episodes per task (30 trajectories, sim/cliprt/std.py with each task's StdConstraints): open_drawer,
 # open_trash_can and close_laptop 30/30, move_onto and hide_under_cup 28/30, slide_to 27/30, the others
 # 30/30.
 

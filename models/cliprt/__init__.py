@@ -1,0 +1,1 @@
+"""CLIP-RT's model, its contrastive imitation loss and the BC baseline (chapter 5)."""

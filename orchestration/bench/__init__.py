@@ -1,0 +1,1 @@
+"""``ela bench NAME``: benchmarks that print their figures and the ratio to a baseline measured in one run."""

@@ -1,0 +1,1 @@
+"""The platform's ``ela`` commands: the local cluster, the UI, the monitor and CLIP pretraining."""

@@ -1,0 +1,219 @@
+"""The staged job every driver is built on: a driver is its config plus its list of stages.
+
+A driver subclasses :class:`StagedJob`, names itself (``name = "gst"``, also its preset folder), and
+writes ``stages()``: a plain top-down method that calls ``self.stage(name, fn)`` for each step and
+returns what its ``report`` needs. The base owns the rest:
+
+- the run directory (``self.store``: ``<ELA_HOME>/runs/<run_id>``) and the job's MLflow parent run
+  (``self.tracker``), the config logged on it once;
+- a nested MLflow run per stage; a stage started inside another nests under it and drops the outer
+  name (stage ``iter1/student`` inside stage ``iter1`` is the run ``student`` under ``iter1``);
+- resume: each finished stage's result is kept in the run's ``state.json``; started again with
+  ``resume=<run_id>``, the job skips those stages and continues in the same MLflow run;
+- progress: a line on stdout (the job log) and a JSON message on the zenoh bus under
+  ``ela/<run_id>/driver/<name>/progress`` for every stage and every fleet shard;
+- metric names: every number a stage returns is logged under its MLflow-legal name (:func:`metric_name`);
+- the end of the job: the driver's ``report`` on the parent run, then the summary of every stage's time
+  (``report/stages.txt``).
+
+Entry points stay thin (``orchestration/gst_iter.py``): ``run_job(GSTJob, parse, argv)``.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
+
+from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.platform.cluster import connect
+from ela.platform.config import load_config, preset_path
+from ela.platform.store import RunStore
+from ela.platform.tracking import Tracker
+from ela.workers.fleet import FleetReport, run_fleet
+
+C = TypeVar("C", bound="JobConfig")
+STATE = "state.json"  # in the run directory: stage name -> its result, written after every stage
+_ILLEGAL = re.compile(r"[^/\w.\- :]")  # what MLflow refuses in a metric name
+
+
+@dataclass
+class JobConfig:
+    """The keys every staged job has; a driver's root config extends it with its components."""
+
+    preset: str = "default"  # orchestration/<pipeline>/conf/<preset>.yaml, merged under the command line
+    resume: str = ""  # the MLflow run id of an interrupted job to continue
+    experiment: str = "ela"  # MLflow experiment (each driver names its own)
+    bus: BusConfig = field(default_factory=BusConfig)  # the driver's zenoh session, the hub workers join
+    telemetry: bool = True  # publish progress on the bus (never blocks the work)
+    seed: int = 0  # the job's seed; every component's seed derives from it
+
+
+def load_job_config(schema: type[C], pipeline: str, argv: Sequence[str]) -> C:
+    """``schema``'s defaults, then the preset named by ``preset=…`` in ``argv`` (default: default) from
+    ``orchestration/<pipeline>/conf/``, then the other ``key=value`` overrides; a ConfigError names
+    the key otherwise."""
+    argv = list(argv)
+    preset = next((a.split("=", 1)[1] for a in argv if a.startswith("preset=")), "default")
+    return load_config(schema, preset_path(pipeline, preset), [*argv, f"preset={preset}"])
+
+
+def metric_name(key: str) -> str:
+    """``key`` as an MLflow-legal metric name: ``@`` reads ``_at_`` (``r@1`` -> ``r_at_1``), any other
+    character MLflow refuses becomes ``_``; slashes stay (``success/common``)."""
+    return _ILLEGAL.sub("_", str(key).replace("@", "_at_"))
+
+
+def metrics_of(result: Mapping[str, Any]) -> dict[str, float]:
+    """The numbers of ``result`` under MLflow-legal names; bools, strings and nested values left out."""
+    return {
+        metric_name(k): v for k, v in result.items() if isinstance(v, int | float) and not isinstance(v, bool)
+    }
+
+
+class StagedJob:
+    """A job's run directory, MLflow runs, resume state, bus progress and summary (module docstring).
+
+    Subclasses set ``name`` and write ``stages()``; they may override ``report(results)``.
+    """
+
+    name: ClassVar[str] = "job"  # the log prefix, the run name's prefix and the bus key's worker part
+
+    def __init__(self, cfg: JobConfig):
+        self.cfg = cfg
+        connect(local_ok=True, log_to_driver=False)
+        self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=f"{self.name}-{cfg.preset}")
+        self.store = RunStore(self.tracker.run_id)
+        self.state: dict[str, Any] = self.store.read_json(STATE, default={}) or {}
+        self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
+        self._open: list[str] = []  # the stages running now, outermost first
+        self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
+        self._started = time.perf_counter()
+        self.say(f"run {self.tracker.run_id} in {self.store.root}" + (" (resumed)" if cfg.resume else ""))
+
+    def __enter__(self) -> StagedJob:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.bus.close()
+        status = "FINISHED" if exc_type is None else "KILLED" if exc_type is KeyboardInterrupt else "FAILED"
+        self.tracker.end(status)
+
+    @property
+    def hub(self) -> str | None:
+        """The endpoint of the driver's bus that workers join (``BusConfig.join``); None without telemetry."""
+        return self.cfg.bus.listen[0] if self.cfg.telemetry and self.cfg.bus.listen else None
+
+    # ---------------------------------------------------------------- the job
+
+    def run(self) -> Any:
+        """Log the config (a new job only), run the stages, report, summarize; returns what stages gave."""
+        if not self.cfg.resume:
+            self.tracker.log_config(self.cfg)
+        results = self.stages()
+        self.report(results)
+        self.summary()
+        return results
+
+    def stages(self) -> Any:
+        """The driver's plan: ``self.stage(...)`` calls in order; returns what ``report`` takes."""
+        raise NotImplementedError(f"{type(self).__name__}.stages")
+
+    def report(self, results: Any) -> None:
+        """The driver's findings on the parent run, every time the job ends (a resumed one too)."""
+
+    # ---------------------------------------------------------------- the parts
+
+    def say(self, text: str, **fields: Any) -> None:
+        """A progress line on stdout (the job log) and on the bus, as ``{"text": text, **fields}``."""
+        print(f"[{self.name}] {text}", flush=True)
+        key = telemetry_key(self.tracker.run_id, "driver", self.name, "progress")
+        self.bus.publish_json(key, {**fields, "text": text})
+
+    def stage(self, name: str, fn: Callable[[], dict], params: dict | None = None) -> dict:
+        """Run ``fn`` as the nested MLflow run of stage ``name`` unless an earlier attempt finished it.
+
+        ``fn`` returns a dict (JSON-able); its numbers become the run's metrics and a ``history`` list
+        of per-epoch rows becomes ``train/<key>`` curves (step = the row's ``epoch``). The dict, with
+        ``seconds``, is kept in ``state.json`` under ``name`` and returned; on a resume it is returned
+        without running ``fn``.
+        """
+        if name in self.state:
+            self.say(f"{name}: done earlier, skipped", stage=name, skipped=True)
+            return self.state[name]
+        self.say(f"{name}: started", stage=name)
+        start = time.perf_counter()
+        with self.tracker.stage(self._run_name(name), params):
+            self._open.append(name)
+            try:
+                result = fn()
+            finally:
+                self._open.pop()
+            for row in result.pop("history", []):  # training curves, one step per epoch
+                curve = {f"train/{k}": v for k, v in metrics_of(row).items() if k != "epoch"}
+                self.tracker.log_metrics(curve, step=int(row.get("epoch", 0)))
+            result["seconds"] = round(time.perf_counter() - start, 2)
+            self.tracker.log_metrics(metrics_of(result))
+        self.state[name] = result
+        self._ran.add(name)
+        self.store.write_json(STATE, self.state)
+        self.say(f"{name}: finished in {result['seconds']:.1f} s", stage=name, **metrics_of(result))
+        return result
+
+    def _run_name(self, name: str) -> str:
+        """The MLflow run name of stage ``name``: without the enclosing stage's prefix, ``/`` as ``-``."""
+        outer = f"{self._open[-1]}/" if self._open else ""
+        if outer and name.startswith(outer):
+            name = name[len(outer) :]
+        return name.replace("/", "-")
+
+    def log_run(self, name: str, metrics: Mapping[str, Any], params: dict | None = None) -> None:
+        """A nested run ``name`` under the open stage (a module, a method, a split) holding ``metrics``."""
+        with self.tracker.stage(name, params):
+            self.tracker.log_metrics(metrics_of(metrics))
+
+    def fleet(
+        self,
+        label: str,
+        make_actor: Callable[[int], Any],
+        method: str,
+        shards: Sequence[int],
+        n_actors: int,
+        is_done: Callable[[int], bool],
+        args: Callable[[int], tuple] = lambda index: (index,),
+        unit: str = "shards",
+    ) -> FleetReport:
+        """``run_fleet`` over ``shards`` with ``n_actors`` actors, saying ``label: k/n <unit>`` as shards finish."""
+
+        def progress(index: int, result: Any, finished: int, total: int) -> None:
+            self.say(f"{label}: {finished}/{total} {unit}", stage=label, finished=finished, total=total)
+
+        return run_fleet(make_actor, method, shards, n_actors, is_done=is_done, args=args, on_result=progress)
+
+    def summary(self) -> str:
+        """Every finished stage with its seconds (``(earlier)``: done by an earlier attempt), and this
+        attempt's wall time; printed and logged as ``report/stages.txt`` on the parent run."""
+        width = max([len(n) for n in self.state] + [5])
+        rows = [
+            f"{n:<{width}} {r['seconds']:>9.1f} s" + ("" if n in self._ran else "  (earlier)")
+            for n, r in self.state.items()
+            if isinstance(r, dict) and isinstance(r.get("seconds"), int | float)
+        ]
+        wall = time.perf_counter() - self._started
+        text = "\n".join([*rows, f"{'this attempt':<{width}} {wall:>9.1f} s"])
+        self.tracker.log_text(text + "\n", "report/stages.txt")
+        earlier = len(rows) - len(self._ran)
+        self.say(f"finished: {len(rows)} stages ({earlier} done earlier), "
+                 f"{wall:.1f} s this attempt; run {self.tracker.run_id}", stages=len(rows))  # fmt: skip
+        return text
+
+
+def run_job(job: type[StagedJob], parse: Callable[[list[str]], JobConfig], argv: list[str] | None = None) -> int:
+    """Parse ``argv`` (default: the command line), run the job to its end; returns the exit status 0."""
+    cfg = parse(list(sys.argv[1:] if argv is None else argv))
+    with job(cfg) as running:
+        running.run()
+    return 0

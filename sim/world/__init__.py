@@ -1,0 +1,1 @@
+"""The world all three methods share: the arm, scenes and objects, rendering, perception, captions."""

@@ -1,0 +1,1 @@
+"""Pretraining the embedded CLIP: the image-caption pairs and the Learner."""

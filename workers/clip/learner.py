@@ -1,0 +1,93 @@
+"""The CLIP pretraining ``Learner``: a plain class over the pair store, and its Ray actor wrapper.
+
+The driver hands it configs and a store home; it reads the pair shards itself (data moves through
+the run directory), trains epoch by epoch, returns metric dicts, evaluates on held-out scenes and
+writes a self-describing checkpoint. It never talks to MLflow.
+"""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import ray
+import torch
+
+from ela.models.clip.contrastive import retrieval_metrics, zero_shot_accuracy
+from ela.models.clip.model import ClipConfig, create_clip, encode_images, encode_texts, save_checkpoint
+from ela.models.clip.train import ClipTrainer, TrainConfig, steps_per_epoch
+from ela.sim.world.captions import category_prompt
+from ela.sim.world.objects import CATEGORIES
+from ela.workers.clip.data import PairDataConfig, load_split
+
+
+class Learner:
+    """Contrastive pretraining of one CLIP model on the rendered pairs of ``data``."""
+
+    def __init__(self, clip: ClipConfig, train: TrainConfig, data: PairDataConfig, home: str | None = None):
+        self.clip_cfg, self.train_cfg, self.data_cfg = clip, train, data
+        self.model, _, self.tokenizer = create_clip(clip)
+        self.images, meta = load_split(data, "train", home)
+        # every phrasing of every pair, tokenized once; ids name identical captions (shared targets)
+        texts = sorted({c for m in meta for c in m["captions"]})
+        index = {t: i for i, t in enumerate(texts)}
+        self.tokens = self.tokenizer(texts)
+        self.caption_ids = [[index[c] for c in m["captions"]] for m in meta]
+        self.home = home
+        total = steps_per_epoch(len(self.images), train.batch_size) * train.epochs
+        self.trainer = ClipTrainer(self.model, train, total_steps=total)
+
+    def n_pairs(self) -> int:
+        """Training pairs held in memory."""
+        return len(self.images)
+
+    def fit_epoch(self, epoch: int) -> dict:
+        """One pass over the pairs, each with one of its captions drawn with ``seed + epoch``."""
+        rng = random.Random(self.train_cfg.seed * 1000 + epoch)
+        ids = np.array([rng.choice(options) for options in self.caption_ids])
+        return {**self.trainer.fit_epoch(self.images, self.tokens[ids], ids, epoch), "epoch": epoch}
+
+    def evaluate(self, max_candidates: int = 100) -> dict:
+        """Recall@1/@5 image->text and text->image among ``max_candidates`` held-out scenes (their
+        canonical captions), and zero-shot category accuracy on held-out object crops."""
+        return evaluate_clip(self.model, self.tokenizer, self.data_cfg, self.home, max_candidates)
+
+    def save(self, path: str, meta: dict | None = None) -> str:
+        """Write the checkpoint (weights + configs) to ``path``; returns it."""
+        return str(save_checkpoint(self.model, self.clip_cfg, path, meta))
+
+
+@torch.no_grad()
+def evaluate_clip(
+    model, tokenizer, data: PairDataConfig, home: str | None = None, max_candidates: int = 100
+) -> dict:
+    """The held-out figures of ``model`` on the eval split of ``data`` (see Learner.evaluate).
+
+    Returns ``i2t_r1``, ``i2t_r5``, ``t2i_r1``, ``t2i_r5`` (fractions, chance 1/N and 5/N),
+    ``i2t_mean_rank`` and ``t2i_mean_rank`` (1-based, chance (N + 1) / 2),
+    ``n_candidates``, ``zero_shot_acc`` over all sim categories and ``zero_shot_chance``.
+    """
+    model.eval()
+    images, meta = load_split(data, "eval", home)
+    scenes = [i for i, m in enumerate(meta) if m["kind"] == "scene"][:max_candidates]
+    image_emb = _batched_images(model, images[scenes])
+    text_emb = encode_texts(model, tokenizer, [meta[i]["canonical"] for i in scenes])
+    out = {**retrieval_metrics(image_emb, text_emb), "n_candidates": len(scenes)}
+    crops = [i for i, m in enumerate(meta) if m["kind"] == "crop"]
+    if crops:
+        categories = sorted(CATEGORIES)
+        class_emb = encode_texts(model, tokenizer, [category_prompt(c) for c in categories])
+        labels = np.array([categories.index(meta[i]["category"]) for i in crops])
+        out["zero_shot_acc"] = zero_shot_accuracy(_batched_images(model, images[crops]), class_emb, labels)
+        out["zero_shot_chance"] = 1.0 / len(categories)
+        out["n_crops"] = len(crops)
+    return out
+
+
+def _batched_images(model, images: np.ndarray, batch: int = 128) -> np.ndarray:
+    return np.concatenate(
+        [encode_images(model, images[i : i + batch])["global"] for i in range(0, len(images), batch)]
+    )
+
+
+LearnerActor = ray.remote(num_cpus=1)(Learner)

@@ -1,0 +1,223 @@
+"""Closed-loop evaluation of CLIP-RT policies in the sim (PAPER.md §5.5): success per task.
+
+A trial: the task's scene from a fixed seed, the policy reads the instruction once (``reset``), then
+at every step picks the action from the current frame (``act`` — for CLIP-RT the language action with
+the highest similarity), the env looks its 7-D delta up in the vocabulary, solves IK and steps MuJoCo,
+until the task succeeds or its step limit is reached. Trial i of every task uses the scene seed
+``EvalConfig.seed + i``, so every variant meets the same scenes. Control Hz = steps per second of
+the whole loop (policy + IK + physics + rendering).
+
+`SimEvaluator` is the plain class (one process); `evaluate` spreads the trials over Ray actors with
+workers/fleet.py. Each actor opens its own bus (telemetry: the env's streams plus a ``trial`` result
+per trial) and, with ``record``, writes every trial to an MCAP file.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.sim.tasks import TASKS
+
+POLICY_KINDS = ("cliprt", "bc")
+
+
+@dataclass
+class EvalConfig:
+    """Which trials run and how; laptop defaults."""
+
+    tasks: list[str] = field(default_factory=lambda: list(TASKS))  # tasks evaluated (names in TASKS)
+    trials: int = 10  # closed-loop trials per task (§5.5)
+    seed: int = 100_000  # trial i starts from scene seed seed + i (far from the training seeds)
+    image_size: int = 128  # px, the observation side (the policy resizes to its own input)
+    max_steps: int = 0  # step limit per trial; 0 = the task's own max_steps
+    actors: int = 2  # evaluator actors running trials in parallel
+    cpus_per_actor: float = 1.0  # CPUs each actor reserves
+    threads: int = 1  # torch CPU threads per actor
+    device: str = "cpu"  # torch device of the policy ("cuda" with gpus_per_actor > 0)
+    gpus_per_actor: float = 0.0  # GPUs each actor reserves (fractions share one)
+    record: bool = False  # write every trial to MCAP (eval/<variant>/<task>-<trial>.mcap)
+    frame_every: int = 1  # publish / record every n-th frame (0 = none)
+    telemetry: bool = True  # publish on the zenoh bus (never blocks the work)
+
+
+def check_tasks(tasks: list[str], where: str = "EvalConfig.tasks") -> list[str]:
+    """``tasks`` if every name is a registered task; else ValueError naming the unknown one."""
+    if not tasks:
+        raise ValueError(f"{where}: expected at least one task; known: {sorted(TASKS)}")
+    for name in tasks:
+        if name not in TASKS:
+            raise ValueError(f"{where}: unknown task {name!r}; known tasks: {sorted(TASKS)}")
+    return list(tasks)
+
+
+def load_policy(checkpoint: str, kind: str, texts: list[str], device: str = "cpu"):
+    """A policy with ``reset(instruction)`` and ``act(image) -> id`` from a checkpoint file.
+
+    kind: "cliprt" (workers/cliprt_policy.Policy over the K action texts) or "bc" (models/cliprt_bc)."""
+    if kind == "cliprt":
+        from ela.workers.cliprt.policy import Policy
+
+        return Policy.from_checkpoint(checkpoint, texts, device=device)
+    if kind == "bc":
+        from ela.models.cliprt.bc import BCPolicy, load_bc
+
+        return BCPolicy(load_bc(checkpoint, device=device))
+    raise ValueError(f"policy kind {kind!r}: expected one of {list(POLICY_KINDS)}")
+
+
+class SimEvaluator:
+    """Runs closed-loop trials of one policy checkpoint (see the module docstring)."""
+
+    def __init__(
+        self,
+        checkpoint: str,
+        kind: str = "cliprt",
+        cfg: EvalConfig | None = None,
+        bus: BusConfig | None = None,
+        run_id: str = "local",
+        worker: str = "eval0",
+        record_dir: str | None = None,
+    ):
+        """checkpoint: a CLIP-RT (or BC) checkpoint file; kind: "cliprt" or "bc"; bus: where
+        telemetry goes (opened here, inside the actor); record_dir: folder of the MCAP files."""
+        import torch
+
+        from ela.sim.cliprt.actions import Vocabulary
+
+        self.cfg = cfg or EvalConfig()
+        torch.set_num_threads(max(1, self.cfg.threads))
+        self.vocab = Vocabulary.default()
+        self.policy = load_policy(checkpoint, kind, self.vocab.texts, self.cfg.device)
+        self.run_id, self.worker, self.record_dir = run_id, worker, record_dir
+        self.bus = open_bus(bus, enabled=self.cfg.telemetry and bus is not None)
+        self._envs: dict[str, Any] = {}
+
+    def _env(self, task: str):
+        from ela.sim.env import EnvConfig, TabletopEnv
+
+        if task not in self._envs:
+            env_cfg = EnvConfig(
+                task=task,
+                image_size=self.cfg.image_size,
+                max_steps=self.cfg.max_steps or None,
+                role="eval",
+                frame_every=self.cfg.frame_every,
+            )
+            self._envs[task] = TabletopEnv(
+                config=env_cfg, bus=self.bus, run_id=self.run_id, worker=self.worker
+            )
+        return self._envs[task]
+
+    def trial(self, task: str, trial: int) -> dict[str, Any]:
+        """One closed-loop trial; returns {task, family, trial, seed, success, steps, seconds,
+        control_hz (steps/s of the whole loop), policy_hz (steps/s of the policy alone), mcap}."""
+        check_tasks([task])
+        env = self._env(task)
+        seed = self.cfg.seed + int(trial)
+        recorder, mcap = None, ""
+        if self.cfg.record and self.record_dir:
+            from ela.platform.recorder import McapRecorder
+
+            Path(self.record_dir).mkdir(parents=True, exist_ok=True)
+            mcap = str(Path(self.record_dir) / f"{task}-{int(trial):03d}.mcap")
+            recorder = McapRecorder(mcap)
+        env.recorder = recorder
+        try:
+            result = self._loop(env, seed)
+        finally:
+            env.recorder = None
+            if recorder is not None:
+                recorder.close()
+        result.update(task=task, family=TASKS[task].family, trial=int(trial), seed=seed, mcap=mcap)
+        self.bus.publish_json(telemetry_key(self.run_id, "eval", self.worker, "trial"), result)
+        return result
+
+    def _loop(self, env, seed: int) -> dict[str, Any]:
+        start = time.perf_counter()
+        obs, info = env.reset(seed=seed)
+        self.policy.reset(obs["instruction"])
+        steps, success, policy_s = 0, bool(info["success"]), 0.0
+        while not success and steps < env.max_steps:
+            t = time.perf_counter()
+            action = self.policy.act(obs["rgb"])
+            policy_s += time.perf_counter() - t
+            obs, _, terminated, truncated, info = env.step(int(action))
+            steps += 1
+            success = bool(info["success"])
+            if terminated or truncated:
+                break
+        seconds = time.perf_counter() - start
+        return {
+            "success": success,
+            "steps": steps,
+            "seconds": seconds,
+            "control_hz": steps / seconds if seconds > 0 else 0.0,
+            "policy_hz": steps / policy_s if policy_s > 0 else 0.0,
+        }
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+        self.bus.close()
+
+
+def summarize(results: list[dict], tasks: list[str]) -> dict[str, float]:
+    """Metrics of a set of trials: ``success/<family>/<task>`` (rate in [0, 1]), ``success/common``
+    and ``success/novel`` (mean over the evaluated tasks of that family), ``success/all``,
+    ``steps/<task>`` (mean steps), ``control_hz`` (mean over trials) and ``trials``."""
+    metrics: dict[str, float] = {}
+    per_family: dict[str, list[float]] = {}
+    for task in tasks:
+        mine = [r for r in results if r["task"] == task]
+        if not mine:
+            continue
+        family = TASKS[task].family
+        rate = float(np.mean([r["success"] for r in mine]))
+        metrics[f"success/{family}/{task}"] = rate
+        metrics[f"steps/{task}"] = float(np.mean([r["steps"] for r in mine]))
+        per_family.setdefault(family, []).append(rate)
+    for family, rates in per_family.items():
+        metrics[f"success/{family}"] = float(np.mean(rates))
+    if per_family:
+        metrics["success/all"] = float(np.mean([r for rates in per_family.values() for r in rates]))
+    hz = [r["control_hz"] for r in results if r["steps"]]
+    metrics["control_hz"] = float(np.mean(hz)) if hz else 0.0
+    metrics["trials"] = float(len(results))
+    return metrics
+
+
+def evaluate(
+    checkpoint: str,
+    kind: str,
+    cfg: EvalConfig,
+    bus: BusConfig | None = None,
+    run_id: str = "local",
+    record_dir: str | None = None,
+    label: str = "eval",
+) -> tuple[list[dict], dict[str, float]]:
+    """All ``cfg.tasks`` x ``cfg.trials`` trials over ``cfg.actors`` Ray actors (Ray must be
+    initialized); returns (the trial results in task, trial order, `summarize` of them)."""
+    import ray
+
+    from ela.workers.fleet import run_fleet
+
+    tasks = check_tasks(cfg.tasks)
+    if not Path(checkpoint).is_file():
+        raise FileNotFoundError(f"{label}: policy checkpoint {checkpoint!r} does not exist")
+    pairs = [(task, i) for task in tasks for i in range(cfg.trials)]
+    actor_cls = ray.remote(SimEvaluator).options(num_cpus=cfg.cpus_per_actor, num_gpus=cfg.gpus_per_actor)
+
+    def make(slot: int):
+        worker = f"{label}{slot}".replace("/", "-")
+        return actor_cls.remote(checkpoint, kind, cfg, bus, run_id, worker, record_dir)
+
+    report = run_fleet(make, "trial", range(len(pairs)), cfg.actors, args=lambda i: pairs[i])
+    results = [report.results[i] for i in range(len(pairs))]
+    return results, summarize(results, tasks)

@@ -1,0 +1,446 @@
+"""The CLIP-RT learner: contrastive imitation learning (eq. 5.4) as a Ray Train ``TorchTrainer``.
+
+A sample is one step of a demonstration (``workers/cliprt/samples.py``: image, instruction,
+supervision, action_id).
+
+``CliprtLearner`` is the plain class (one process, no Ray): an optimizer over a :class:`CLIPRT`,
+``fit_epoch`` and ``evaluate``. :func:`train_cliprt` runs it data-parallel on Ray Train (gloo on the
+CPU, DDP through ``ray.train.torch.prepare_model``), reports loss and held-out accuracy per epoch with
+a checkpoint, stops on a non-finite loss keeping the last good checkpoint, and copies the final
+checkpoint to a given path. A run started again with the same ``storage_path`` and ``name`` resumes
+from its last checkpoint (Ray Train restores it). ``LearnerConfig.init_checkpoint`` starts a run from
+an earlier CLIP-RT checkpoint (finetuning from pretraining), its logit scale and bias included.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import uuid
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ela.models.cliprt.model import (
+    CLIPRT,
+    CLIPRTConfig,
+    check_fits,
+    cliprt_from_checkpoint,
+    config_from_dict,
+    save_cliprt,
+    state_hash,
+)
+from ela.platform.home import ela_home
+from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, collate, split_heldout
+
+CHECKPOINT_FILE = "cliprt.pt"  # the model inside each Ray Train checkpoint directory
+OPTIMIZER_FILE = "optimizer.pt"  # optimizer state and epoch, for a resumed run
+
+
+@dataclass
+class LearnerConfig:
+    epochs: int = 5  # passes over the training samples
+    batch_size: int = 32  # global mini-batch M of eq. 5.4, split evenly over the workers
+    lr: float = 1e-4  # AdamW learning rate (constant after warmup)
+    warmup_steps: int = 0  # linear warmup from 0, in optimizer steps
+    weight_decay: float = 0.1  # AdamW weight decay on matrices (not on norms, biases, scale)
+    max_grad_norm: float = 1.0  # gradient clipping (0 = off)
+    heldout_fraction: float = 0.1  # share of episodes held out when no held-out samples are given
+    num_workers: int = 1  # Ray Train workers (data-parallel replicas)
+    cpus_per_worker: int = 1  # CPUs each worker reserves (and torch threads it uses)
+    use_gpu: bool = False  # one GPU per worker (NCCL) instead of the CPU (gloo)
+    storage_path: str = ""  # Ray Train storage (absolute local path); "" = ELA_HOME/ray_train
+    name: str = ""  # run name under storage_path; "" = a fresh one (set it to resume a run)
+    keep_checkpoints: int = 2  # Ray Train checkpoints kept (the latest ones)
+    eval_batch_size: int = 64  # held-out steps per forward pass
+    seed: int = 0  # model init, shuffling and the held-out split
+    init_checkpoint: str = ""  # a CLIP-RT checkpoint to start from (all weights, logit scale and bias;
+    # the backbone's `pretrained` is then not loaded); "" = the model config's backbone
+
+
+# --- the plain learner ---------------------------------------------------------------------------------
+
+
+def build_model(model_cfg: CLIPRTConfig, cfg: LearnerConfig) -> CLIPRT:
+    """The model a run starts from: the CLIP-RT checkpoint ``cfg.init_checkpoint`` (its weights,
+    logit scale and bias; it must fit ``model_cfg``), else ``model_cfg`` built fresh."""
+    if cfg.init_checkpoint:
+        return cliprt_from_checkpoint(model_cfg, cfg.init_checkpoint)
+    return CLIPRT(model_cfg)
+
+
+def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    decay, no_decay = [], []
+    for name, param in model.named_parameters():
+        if param.requires_grad:
+            plain = param.ndim < 2 or "embedding" in name or "logit" in name
+            (no_decay if plain else decay).append(param)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+class NonFiniteLoss(RuntimeError):
+    """The loss became NaN or infinite at (epoch, step); the weights of that step are not kept."""
+
+
+class CliprtLearner:
+    """AdamW over a CLIPRT; ``train_module`` may be its DDP wrapper (same parameters).
+
+    ``rank``/``world`` pick this replica's slice of each global mini-batch; ``all_reduce`` (a
+    function summing a float tensor over replicas, identity by default) keeps the replicas agreeing
+    on means and on when to stop.
+    """
+
+    def __init__(
+        self,
+        model: CLIPRT,
+        cfg: LearnerConfig,
+        train_module: torch.nn.Module | None = None,
+        rank: int = 0,
+        world: int = 1,
+        all_reduce: Any = None,
+    ):
+        if cfg.batch_size % world or cfg.batch_size < world:
+            raise ValueError(
+                f"LearnerConfig.batch_size={cfg.batch_size}: expected a multiple of num_workers={world}"
+            )
+        self.model, self.cfg, self.rank, self.world = model, cfg, rank, world
+        self.train_module = train_module or model
+        self.all_reduce = all_reduce or (lambda t: t)
+        self.optimizer = torch.optim.AdamW(
+            _param_groups(model, cfg.weight_decay),
+            lr=cfg.lr,
+            betas=(0.9, 0.98),
+            fused=model.device.type in ("cpu", "cuda"),
+        )
+        self.step = 0
+        self.load = ImageLoader()
+
+    def lr_at(self, step: int) -> float:
+        """Learning rate at optimizer step ``step``: linear warmup, then constant."""
+        warm = self.cfg.warmup_steps
+        return self.cfg.lr * min(1.0, (step + 1) / warm) if warm else self.cfg.lr
+
+    def train_step(self, batch: dict[str, Any], epoch: int) -> float:
+        """One optimizer step on this replica's part of a mini-batch; returns the mean loss of all.
+
+        Raises :class:`NonFiniteLoss` (on every replica) before the step when any replica's loss
+        is not finite, so the weights stay those of the last good step.
+        """
+        self.train_module.train()
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.lr_at(self.step)
+        loss = self.train_module(*self.model.batch_inputs(batch))
+        value = loss.detach().float().cpu()
+        stats = self.all_reduce(
+            torch.stack([value if value.isfinite() else torch.tensor(0.0), (~value.isfinite()).float()])
+        )
+        if stats[1] > 0:
+            raise NonFiniteLoss(
+                f"non-finite loss at epoch {epoch}, step {self.step} ({int(stats[1])} replicas)"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.max_grad_norm)
+        self.optimizer.step()
+        self.model.clamp_logit_scale()
+        self.step += 1
+        return float(stats[0]) / self.world
+
+    def batches(self, n: int, epoch: int) -> list[np.ndarray]:
+        """This replica's sample indices per step: global batches of a ``seed + epoch`` shuffle."""
+        order = np.random.default_rng(self.cfg.seed + epoch).permutation(n)
+        size = min(self.cfg.batch_size, n - n % self.world)
+        per = size // self.world
+        return [
+            np.sort(order[start : start + size][self.rank * per : (self.rank + 1) * per])
+            for start in range(0, n - size + 1, size)
+        ]
+
+    def fit_epoch(self, samples: list[dict], epoch: int) -> dict[str, float]:
+        """One pass over ``samples`` (full batches only); returns ``{"loss", "lr", "steps"}``."""
+        if len(samples) < self.world:
+            raise ValueError(f"training set: {len(samples)} samples, expected at least {self.world}")
+        losses = [
+            self.train_step(collate([samples[i] for i in idx], self.load), epoch)
+            for idx in self.batches(len(samples), epoch)
+        ]
+        return {"loss": float(np.mean(losses)), "lr": self.lr_at(self.step), "steps": self.step}
+
+    @torch.no_grad()
+    def evaluate(
+        self, samples: list[dict], action_texts: list[str], action_ids: list[int]
+    ) -> dict[str, float]:
+        """Held-out accuracy: argmax over the K action embeddings vs the true ``action_id``.
+
+        Each replica scores its share (every ``world``-th sample); counts are summed over replicas.
+        """
+        self.model.eval()
+        actions = self.model.encode_actions(action_texts, action_ids)
+        ids = torch.as_tensor(action_ids)
+        mine = samples[self.rank :: self.world]
+        correct = 0
+        for start in range(0, len(mine), self.cfg.eval_batch_size):
+            chunk = mine[start : start + self.cfg.eval_batch_size]
+            batch = collate(chunk, self.load)
+            logits = self.model.similarity(
+                self.model.encode_context(batch["images"], batch["instructions"]), actions
+            )
+            chosen = ids[logits.argmax(dim=1).cpu()]
+            correct += int((chosen == torch.as_tensor(batch["action_ids"])).sum())
+        total = self.all_reduce(torch.tensor([float(correct), float(len(mine))]))
+        return {
+            "heldout_accuracy": float(total[0] / max(1.0, float(total[1]))),
+            "heldout_steps": int(total[1]),
+        }
+
+
+# --- Ray Train ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class LearnerResult:
+    """What :func:`train_cliprt` hands back to the driver."""
+
+    checkpoint: str  # the final model file: out_path if given, else inside the Ray checkpoint
+    metrics: dict = field(default_factory=dict)  # the last report (epoch, loss, heldout_accuracy, ...)
+    history: list[dict] = field(default_factory=list)  # one metrics dict per finished epoch
+    stopped: str = ""  # "" when every epoch ran; else why training stopped (e.g. a NaN loss)
+    rank_hashes: list[str] = field(default_factory=list)  # sha256 of each replica's final weights
+    run_dir: str = ""  # the Ray Train run directory (storage_path/name)
+
+
+def _reducer(world: int, device: torch.device):
+    def all_reduce(t: torch.Tensor) -> torch.Tensor:
+        if world == 1:
+            return t
+        t = t.to(device).clone()
+        torch.distributed.all_reduce(t)
+        return t.cpu()
+
+    return all_reduce
+
+
+def _cpu_copy(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """A copy of the weights in host memory (the last good state, kept while the next epoch runs)."""
+    return {k: v.detach().to("cpu", copy=True) for k, v in model.state_dict().items()}
+
+
+def _gather_hashes(model: CLIPRT, world: int) -> list[str]:
+    mine = state_hash(model)
+    if world == 1:
+        return [mine]
+    out: list[Any] = [None] * world
+    torch.distributed.all_gather_object(out, mine)
+    return [str(h) for h in out]
+
+
+def _report(model: CLIPRT, learner: CliprtLearner, metrics: dict, history: list, rank: int) -> None:
+    """``ray.train.report`` on every replica; rank 0 attaches the checkpoint (and optimizer state)."""
+    import ray.train
+
+    if rank != 0:
+        ray.train.report(metrics, checkpoint=None)
+        return
+    with tempfile.TemporaryDirectory(prefix="cliprt-ckpt-") as tmp:
+        scalars = {k: v for k, v in metrics.items() if isinstance(v, (int, float, str))}
+        save_cliprt(model, Path(tmp) / CHECKPOINT_FILE, meta={"learner": asdict(learner.cfg), **scalars})
+        if not metrics.get("stopped"):
+            state = {"optimizer": learner.optimizer.state_dict(), "step": learner.step, "history": history}
+            torch.save(state, Path(tmp) / OPTIMIZER_FILE)
+        ray.train.report({**metrics, "history": history}, checkpoint=ray.train.Checkpoint.from_directory(tmp))
+
+
+def _resume(model: CLIPRT, learner: CliprtLearner) -> tuple[int, list[dict]]:
+    """Load Ray Train's latest checkpoint of this run, if any; (epochs done, history)."""
+    import ray.train
+
+    from ela.models.cliprt.model import read_cliprt
+
+    checkpoint = ray.train.get_checkpoint()
+    if checkpoint is None:
+        return 0, []
+    with checkpoint.as_directory() as folder:
+        payload = read_cliprt(Path(folder) / CHECKPOINT_FILE)
+        model.load_state_dict(payload["state_dict"])
+        opt_file = Path(folder) / OPTIMIZER_FILE
+        if not opt_file.is_file():  # a stopped run: start again from its last good weights
+            return int(payload["meta"].get("epoch", 0)), []
+        state = torch.load(opt_file, map_location="cpu", weights_only=True)
+    learner.optimizer.load_state_dict(state["optimizer"])
+    learner.step = int(state["step"])
+    return int(payload["meta"].get("epoch", 0)), list(state["history"])
+
+
+def train_loop_per_worker(config: dict) -> None:
+    """The Ray Train worker function: build, (resume,) train, evaluate and report every epoch."""
+    import ray
+    import ray.train
+    import ray.train.torch
+
+    context = ray.train.get_context()
+    rank, world = context.get_world_rank(), context.get_world_size()
+    cfg = LearnerConfig(**config["learner"])
+    model_cfg = config_from_dict(config["model"])
+    torch.set_num_threads(max(1, cfg.cpus_per_worker))
+    device = ray.train.torch.get_device()
+    model_cfg.clip.device = str(device)
+    torch.manual_seed(cfg.seed)  # the same init everywhere; DDP also broadcasts rank 0's weights
+    model = build_model(model_cfg, cfg)
+    learner = CliprtLearner(model, cfg, rank=rank, world=world, all_reduce=_reducer(world, device))
+    start, history = _resume(model, learner)
+    learner.train_module = ray.train.torch.prepare_model(model, move_to_device=False)
+    samples, heldout = ray.get(config["train_ref"]), ray.get(config["heldout_ref"])
+    texts, ids = config["action_texts"], config["action_ids"]
+    last_good = (_cpu_copy(model), {"epoch": start})
+    stopped = ""
+    for epoch in range(start, cfg.epochs):
+        try:
+            metrics = learner.fit_epoch(samples, epoch)
+        except NonFiniteLoss as e:
+            stopped = str(e)
+            break
+        metrics.update(
+            epoch=epoch + 1, logit_scale=model.logit_scale.item(), logit_bias=model.logit_bias.item()
+        )
+        if heldout:
+            metrics.update(learner.evaluate(heldout, texts, ids))
+        history.append(metrics)
+        if epoch + 1 == cfg.epochs:
+            metrics = {**metrics, "rank_hashes": _gather_hashes(model, world), "stopped": ""}
+        _report(model, learner, metrics, history, rank)
+        last_good = (_cpu_copy(model), metrics)
+    if stopped:  # keep the last good weights as the run's final checkpoint, and say why
+        model.load_state_dict(last_good[0])
+        metrics = {**last_good[1], "stopped": stopped, "rank_hashes": _gather_hashes(model, world)}
+        _report(model, learner, metrics, history, rank)
+
+
+def validate_backbone(model_cfg: CLIPRTConfig) -> None:
+    """Fail before training when the backbone cannot be built: unknown name, bad tag, missing or
+    mismatched checkpoint (the errors of ``create_clip``, naming the file or the architecture)."""
+    import open_clip
+
+    from ela.models.clip.model import model_config_of
+    from ela.models.cliprt.model import check_config
+
+    check_config(model_cfg)
+    model_config_of(model_cfg.clip)  # unknown architecture -> ValueError listing open_clip's
+    pretrained = model_cfg.clip.pretrained
+    if pretrained == "ela-sim":  # orchestration/commands/pretrain_clip.py's name for the cached tiny CLIP
+        raise ValueError(
+            "ClipConfig.pretrained='ela-sim' names the sim-pretrained tiny CLIP; the driver resolves it "
+            "to a checkpoint path (ela.orchestration.commands.pretrain_clip.resolve_clip) before training"
+        )
+    if pretrained and not Path(pretrained).exists() and ("/" in pretrained or pretrained.endswith(".pt")):
+        raise FileNotFoundError(f"ClipConfig.pretrained={pretrained!r}: no such checkpoint file")
+    if pretrained and Path(pretrained).is_file():
+        CLIPRT(model_cfg)  # loads and checks the file against the architecture
+    elif pretrained and pretrained not in open_clip.list_pretrained_tags_by_model(model_cfg.clip.name):
+        raise ValueError(
+            f"ClipConfig.pretrained={pretrained!r} is neither a file nor an open_clip tag of "
+            f"{model_cfg.clip.name!r}; tags: {open_clip.list_pretrained_tags_by_model(model_cfg.clip.name)}"
+        )
+
+
+def check_init_checkpoint(model_cfg: CLIPRTConfig, path: str) -> None:
+    """Fail before training when ``LearnerConfig.init_checkpoint`` is missing, not a CLIP-RT
+    checkpoint, or of another architecture or action text than ``model_cfg``."""
+    try:
+        check_fits(model_cfg, path)
+    except (FileNotFoundError, ValueError) as e:
+        raise type(e)(f"LearnerConfig.init_checkpoint={path!r}: {e}") from None
+
+
+def train_cliprt(
+    samples: Any,
+    action_texts: list[str],
+    model_cfg: CLIPRTConfig | None = None,
+    cfg: LearnerConfig | None = None,
+    heldout: list[dict] | None = None,
+    out_path: str | Path | None = None,
+    action_ids: list[int] | None = None,
+) -> LearnerResult:
+    """Train CLIP-RT with contrastive imitation learning on Ray Train; returns a :class:`LearnerResult`.
+
+    ``samples``: a list of sample dicts (module docstring) or a Ray Dataset of them (materialized
+    here: keep images as shard paths so the rows stay small). ``action_texts``/``action_ids``: the
+    K vocabulary actions the held-out accuracy picks from (ids default to 0..K-1). ``heldout``:
+    held-out samples; None splits ``cfg.heldout_fraction`` of the episodes off ``samples``.
+    ``out_path``: where the final checkpoint is copied. ``cfg.init_checkpoint``: a CLIP-RT checkpoint
+    to start from, checked against ``model_cfg`` here. Ray must be initialized (or starts locally).
+    """
+    import ray
+    from ray.train import CheckpointConfig, FailureConfig, RunConfig, ScalingConfig
+    from ray.train.torch import TorchConfig, TorchTrainer
+
+    model_cfg, cfg = model_cfg or CLIPRTConfig(), cfg or LearnerConfig()
+    samples = check_samples(as_samples(samples), "samples")
+    if heldout is None:
+        samples, heldout = split_heldout(samples, cfg.heldout_fraction, cfg.seed)
+    heldout = check_samples(list(heldout), "heldout")
+    action_ids = list(range(len(action_texts))) if action_ids is None else [int(i) for i in action_ids]
+    if len(action_ids) != len(action_texts) or not action_texts:
+        raise ValueError(
+            f"action_ids: expected {len(action_texts)} ids (one per action text), got {len(action_ids)}"
+        )
+    if len(samples) < cfg.batch_size:
+        raise ValueError(
+            f"samples: {len(samples)} training samples, fewer than LearnerConfig.batch_size={cfg.batch_size}"
+        )
+    if cfg.init_checkpoint:  # the file holds every weight: check it, and load no backbone
+        check_init_checkpoint(model_cfg, cfg.init_checkpoint)
+        model_cfg = replace(model_cfg, clip=replace(model_cfg.clip, pretrained=""))
+    validate_backbone(model_cfg)
+    storage = Path(cfg.storage_path or ela_home() / "ray_train").resolve()
+    name = cfg.name or f"cliprt-{uuid.uuid4().hex[:8]}"
+    trainer = TorchTrainer(
+        train_loop_per_worker,
+        train_loop_config={
+            "learner": asdict(cfg),
+            "model": asdict(model_cfg),
+            "train_ref": ray.put(samples),
+            "heldout_ref": ray.put(heldout),
+            "action_texts": list(action_texts),
+            "action_ids": action_ids,
+        },
+        torch_config=TorchConfig(backend="nccl" if cfg.use_gpu else "gloo"),
+        scaling_config=ScalingConfig(
+            num_workers=cfg.num_workers,
+            use_gpu=cfg.use_gpu,
+            resources_per_worker={"CPU": cfg.cpus_per_worker},
+        ),
+        run_config=RunConfig(
+            name=name,
+            storage_path=str(storage),
+            failure_config=FailureConfig(max_failures=0),
+            checkpoint_config=CheckpointConfig(num_to_keep=max(1, cfg.keep_checkpoints)),
+        ),
+    )
+    result = trainer.fit()
+    return _collect(result, out_path, storage / name)
+
+
+def _collect(result: Any, out_path: str | Path | None, run_dir: Path) -> LearnerResult:
+    metrics = dict(result.metrics or {})
+    if result.checkpoint is None:
+        raise RuntimeError(f"Ray Train run {str(run_dir)!r} ended without a checkpoint (metrics {metrics})")
+    source = Path(result.checkpoint.path) / CHECKPOINT_FILE
+    target = source
+    if out_path is not None:
+        target = Path(out_path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(target.name + ".tmp")
+        shutil.copyfile(source, tmp)
+        tmp.replace(target)
+    return LearnerResult(
+        checkpoint=str(target),
+        metrics={k: v for k, v in metrics.items() if k != "history"},
+        history=list(metrics.get("history", [])),
+        stopped=str(metrics.get("stopped", "")),
+        rank_hashes=list(metrics.get("rank_hashes", [])),
+        run_dir=str(run_dir),
+    )

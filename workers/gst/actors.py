@@ -1,0 +1,83 @@
+"""Ray wrappers of GST's roles: the generator fleet's worker, and remote training and evaluation."""
+
+from __future__ import annotations
+
+import time
+
+import ray
+import torch
+
+from ela.models.decoding import SamplingConfig
+from ela.models.text import WordTokenizer
+from ela.platform.store import RunStore
+from ela.workers.gst.roles import (
+    DialogLearner,
+    DialogTrainConfig,
+    Questioner,
+    Teacher,
+    VisDialEvaluator,
+    generate_dialogs,
+)
+
+
+class GenerationWorker:
+    """Holds a questioner and a teacher and turns a shard of unlabeled images into silver dialogs."""
+
+    def __init__(
+        self, store: RunStore, questioner: str, teacher: str, sampling: SamplingConfig, regions: dict
+    ):
+        torch.set_num_threads(1)
+        self.store, self.regions = store, regions
+        self.questioner = Questioner(questioner, sampling)
+        self.teacher = Teacher(teacher, SamplingConfig(**{**sampling.__dict__, "block_ngram": 0}))
+
+    def generate_shard(self, stage: str, index: int, images: list[dict], rounds: int, seed: int) -> dict:
+        """Write ``stage`` shard ``index``; a shard already done is left as it is (exactly once)."""
+        if self.store.is_done(stage, index):
+            return {"dialogs": 0, "seconds": 0.0}
+        start = time.perf_counter()
+        # the seed depends on the shard alone, so a redone shard is the same silver data
+        dialogs = generate_dialogs(self.questioner, self.teacher, images, self.regions, rounds, seed + index)
+        self.store.write_jsonl(stage, index, dialogs)
+        return {"dialogs": len(dialogs), "seconds": time.perf_counter() - start}
+
+
+GenerationActor = ray.remote(num_cpus=1, max_restarts=0)(GenerationWorker)
+
+
+@ray.remote(num_cpus=1)
+def train_dialog_model(
+    cfg: DialogTrainConfig,
+    vocab: list[str],
+    role: str,
+    gold: list[dict],
+    regions: dict,
+    out_path: str,
+    store: RunStore | None = None,
+    silver_stages: list[str] = (),
+) -> dict:
+    """Train ``role`` on gold + the silver dialogs of ``silver_stages`` (read from the store here, so the
+    driver never ships them); returns the learner's metrics."""
+    silver = [d for stage in silver_stages for d in store.iter_jsonl(stage)] if silver_stages else []
+    return DialogLearner(cfg, WordTokenizer(vocab)).train(role, gold, regions, out_path, silver=silver)
+
+
+@ray.remote(num_cpus=1)
+def evaluate_checkpoint(checkpoint: str, dialogs: list[dict], regions: dict, dense: dict) -> dict:
+    torch.set_num_threads(1)
+    return VisDialEvaluator(checkpoint).evaluate(dialogs, regions, dense)
+
+
+@ray.remote(num_cpus=1)
+def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_state: dict,
+                  vocab: list[str], epsilons: list[float], rates: list[float],
+                  seeds: int) -> dict:  # fmt: skip
+    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst/robustness.py)."""
+    from ela.models.gst.mlm import DialogMLM
+    from ela.workers.gst.robustness import RobustnessEvaluator, load_synonyms, robustness_report
+
+    torch.set_num_threads(1)
+    mlm = DialogMLM(len(vocab))
+    mlm.load_state_dict(mlm_state)
+    evaluator = RobustnessEvaluator(checkpoint, dialogs, dense, regions)
+    return robustness_report(evaluator, mlm.eval(), load_synonyms(), epsilons, rates, seeds)

@@ -1,0 +1,299 @@
+"""GST's roles as plain classes (§3.3): the dialog learner, the questioner and teacher generators, the
+perplexity filter and the VisDial evaluator. ``workers/gst/actors.py`` wraps them for Ray.
+
+Dialogs are dicts ``{"image_id", "caption", "rounds": [{"question", "answer", "ppl"?, "kept"?}],
+"silver"?}``; ``regions`` maps image id → a ``[R, D]`` float tensor of CLIP image tokens.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import torch
+
+from ela.models.decoding import SamplingConfig, ngrams, sample
+from ela.models.dialog import DialogModel, DialogModelConfig
+from ela.models.gst.data import (
+    answer_context,
+    collate,
+    dialog_examples,
+    history_ids,
+    length_batches,
+    pad,
+    student_loss,
+    target_ids,
+)
+from ela.models.metrics import ndcg, sparse_metrics
+from ela.models.text import WordTokenizer
+
+
+@dataclass
+class DialogTrainConfig:
+    d_model: int = 128  # hidden size (the paper's decoder: 768, 12 layers; tiny for two cores)
+    n_heads: int = 4  # attention heads
+    enc_layers: int = 2  # encoder blocks
+    dec_layers: int = 2  # decoder blocks
+    epochs: int = 4  # passes over gold + silver
+    batch_size: int = 64  # examples per step
+    lr: float = 2e-3  # AdamW learning rate (a tiny model from scratch wants more than §3.4.4's 1e-5)
+    weight_decay: float = 0.01  # AdamW weight decay
+    mcr: bool = True  # multimodal consistency regularization on silver inputs (§3.3)
+    mcr_rate: float = 0.15  # fraction of regions zeroed and tokens masked by MCR
+    max_target: int = 25  # longest target sequence (§3.4.4)
+    seed: int = 0  # initialization and batch order
+    threads: int = 1  # torch threads in this process
+    length_buckets: int = 0  # > 0: batch similar context lengths, sorted in pools of this many batches
+
+
+class DialogLearner:
+    """Trains a teacher, questioner or student from dialogs and writes a self-describing checkpoint."""
+
+    def __init__(self, cfg: DialogTrainConfig, tokenizer: WordTokenizer):
+        self.cfg, self.tok = cfg, tokenizer
+
+    def train(
+        self,
+        role: str,
+        gold: Sequence[dict],
+        regions: dict[int, torch.Tensor],
+        out_path: str,
+        silver: Sequence[dict] = (),
+        progress: Callable[[dict], None] | None = None,
+    ) -> dict:
+        """Train ``role`` (teacher/student: answers; questioner: questions) on gold (+ silver) dialogs.
+
+        Returns the metrics: final loss, examples, steps. The checkpoint at ``out_path`` holds the
+        weights, the model config, the vocabulary and the role.
+        """
+        cfg = self.cfg
+        torch.set_num_threads(cfg.threads)
+        torch.manual_seed(cfg.seed)
+        examples = [e for d in gold for e in dialog_examples(self.tok, d, role, cfg.max_target)]
+        examples += [e for d in silver for e in dialog_examples(self.tok, d, role, cfg.max_target)]
+        if not examples:
+            raise ValueError(f"no training examples for role {role!r}: the dialogs are empty")
+        region_dim = next(iter(regions.values())).shape[-1]
+        model = DialogModel(DialogModelConfig(
+            vocab_size=len(self.tok), region_dim=region_dim, d_model=cfg.d_model, n_heads=cfg.n_heads,
+            enc_layers=cfg.enc_layers, dec_layers=cfg.dec_layers, max_target=cfg.max_target))  # fmt: skip
+        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        steps_per_epoch = max(1, (len(examples) + cfg.batch_size - 1) // cfg.batch_size)
+        total = cfg.epochs * steps_per_epoch
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=total, pct_start=0.1)
+        rng = random.Random(cfg.seed)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        model.train()
+        step, losses = 0, []
+        lengths = [len(e.context) for e in examples]
+        for epoch in range(cfg.epochs):
+            for rows in length_batches(lengths, cfg.batch_size, rng, max(1, cfg.length_buckets)):
+                batch = collate([examples[i] for i in rows], regions)
+                loss = student_loss(model, batch, self.tok.mask_id, cfg.mcr, cfg.mcr_rate, gen)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"{role}: loss became {loss.item()} at step {step}")
+                opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+                opt.step()
+                sched.step()
+                step += 1
+                losses.append(loss.item())
+            if progress is not None:
+                progress({"role": role, "epoch": epoch + 1, "epochs": cfg.epochs, "loss": losses[-1]})
+        tail = losses[-max(1, steps_per_epoch) :]
+        torch.save(model.checkpoint(self.tok, role=role, train=asdict(cfg)), out_path)
+        return {
+            "loss": sum(tail) / len(tail),
+            "first_loss": losses[0],
+            "examples": len(examples),
+            "steps": step,
+        }
+
+
+def _stack(regions: dict[int, torch.Tensor], ids: Sequence[int]) -> torch.Tensor:
+    return torch.stack([regions[i] for i in ids])
+
+
+class Questioner:
+    """``P_Q(q_t | v, d_<t)``: samples the next question of each dialog, never repeating a 4-gram of
+    that dialog's earlier questions."""
+
+    def __init__(self, checkpoint: str, sampling: SamplingConfig | None = None):
+        self.model, self.tok, _ = DialogModel.from_checkpoint(checkpoint)
+        self.sampling = sampling or SamplingConfig()
+
+    def ask(self, dialogs: Sequence[dict], regions: dict[int, torch.Tensor], generator=None) -> list[str]:
+        context = pad([history_ids(self.tok, d["caption"], d["rounds"]) for d in dialogs], left=True)
+        memory = self.model.encode(_stack(regions, [d["image_id"] for d in dialogs]), context)
+        n = self.sampling.block_ngram
+        banned = [
+            set().union(*(ngrams(self.tok.encode(r["question"]), n) for r in d["rounds"])) for d in dialogs
+        ]
+        out = sample(self.model, memory, self.tok.bos_id, self.tok.eos_id, self.sampling, banned, generator)
+        return [self.tok.decode(ids) or "?" for ids in out]
+
+
+class Teacher:
+    """``P_T(a_t | v, d_<t, q_t)``: samples answers and tags each with its perplexity (eq. 3.2)."""
+
+    def __init__(self, checkpoint: str, sampling: SamplingConfig | None = None):
+        self.model, self.tok, _ = DialogModel.from_checkpoint(checkpoint)
+        self.sampling = sampling or SamplingConfig(block_ngram=0)
+
+    def _context(self, dialogs: Sequence[dict], questions: Sequence[str]) -> torch.Tensor:
+        pairs = zip(dialogs, questions, strict=True)
+        return pad([answer_context(self.tok, d["caption"], d["rounds"], q) for d, q in pairs], left=True)
+
+    def answer(self, dialogs, questions, regions, generator=None) -> list[tuple[str, float]]:
+        context = self._context(dialogs, questions)
+        image = _stack(regions, [d["image_id"] for d in dialogs])
+        memory = self.model.encode(image, context)
+        out = sample(self.model, memory, self.tok.bos_id, self.tok.eos_id, self.sampling, None, generator)
+        answers = [self.tok.decode(ids) for ids in out]
+        targets = pad([[self.tok.bos_id, *ids, self.tok.eos_id] for ids in out])
+        ppl = self.model.perplexity(image, context, targets)
+        return list(zip(answers, ppl.tolist(), strict=True))
+
+
+def generate_dialogs(
+    questioner: Questioner,
+    teacher: Teacher,
+    images: Sequence[dict],
+    regions: dict[int, torch.Tensor],
+    rounds: int = 10,
+    seed: int = 0,
+) -> list[dict]:
+    """Silver dialogs for ``images`` (``{"image_id", "caption"}``): questioner and teacher alternate
+    for ``rounds`` rounds over the whole batch; each answer carries the teacher's perplexity."""
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    dialogs = [
+        {"image_id": im["image_id"], "caption": im["caption"], "rounds": [], "silver": True} for im in images
+    ]
+    for _ in range(rounds):
+        questions = questioner.ask(dialogs, regions, gen)
+        answers = teacher.answer(dialogs, questions, regions, gen)
+        for d, q, (a, ppl) in zip(dialogs, questions, answers, strict=True):
+            d["rounds"].append({"question": q, "answer": a, "ppl": ppl})
+    return dialogs
+
+
+@dataclass
+class PerplexityFilter:
+    """Keeps silver answers whose teacher perplexity is below ``tau`` (PPL, §3.3; τ = 50 in §3.4.4)."""
+
+    tau: float = 50.0
+    enabled: bool = True  # False: the "without PPL" ablation keeps every answer
+    stats: dict = field(default_factory=dict)
+
+    def apply(self, dialogs: Sequence[dict]) -> list[dict]:
+        kept = total = 0
+        out = []
+        for d in dialogs:
+            rounds = [{**r, "kept": (not self.enabled) or r["ppl"] < self.tau} for r in d["rounds"]]
+            kept += sum(r["kept"] for r in rounds)
+            total += len(rounds)
+            out.append({**d, "rounds": rounds})
+        self.stats = {"kept": kept, "total": total, "kept_fraction": kept / total if total else 0.0}
+        return out
+
+
+class VisDialEvaluator:
+    """Scores every answer option by its summed token log-likelihood and applies the VisDial protocol:
+    R@1/5/10, MRR and mean rank over all rounds, NDCG on the densely annotated rounds."""
+
+    def __init__(self, checkpoint: str, batch_rounds: int = 16):
+        self.model, self.tok, self.ckpt = DialogModel.from_checkpoint(checkpoint)
+        self.batch_rounds = batch_rounds
+
+    def option_scores(self, dialogs, regions) -> tuple[torch.Tensor, torch.Tensor, list[tuple[int, int]]]:
+        """→ scores [N, 100], gt_index [N], and (image_id, round index) of each of the N rounds."""
+        items = [(d, t) for d in dialogs for t in range(len(d["rounds"]))]
+        scores, where = [], []
+        for start in range(0, len(items), self.batch_rounds):
+            chunk = items[start : start + self.batch_rounds]
+            context = pad([answer_context(self.tok, d["caption"], d["rounds"][:t], d["rounds"][t]["question"])
+                           for d, t in chunk], left=True)  # fmt: skip
+            image = _stack(regions, [d["image_id"] for d, _ in chunk])
+            options = [target_ids(self.tok, o, self.model.cfg.max_target) for d, t in chunk
+                       for o in d["rounds"][t]["options"]]  # fmt: skip
+            options = pad(options)
+            opts = options.view(len(chunk), -1, options.shape[-1])
+            scores.append(self.model.score_options(image, context, opts))
+            where += [(d["image_id"], t) for d, t in chunk]
+        gt = torch.tensor([d["rounds"][t]["gt_index"] for d, t in items])
+        return torch.cat(scores), gt, where
+
+    def evaluate(self, dialogs: Sequence[dict], regions, dense: dict[int, dict] | None = None) -> dict:
+        """``dense`` maps image id → ``{"round_id" (1-based), "relevance" [100]}``."""
+        scores, gt, where = self.option_scores(dialogs, regions)
+        metrics = sparse_metrics(scores, gt)
+        if dense:
+            rows = [i for i, (image_id, t) in enumerate(where)
+                    if image_id in dense and dense[image_id]["round_id"] == t + 1]  # fmt: skip
+            if rows:
+                relevance = torch.tensor([dense[where[i][0]]["relevance"] for i in rows])
+                metrics["ndcg"] = ndcg(scores[rows], relevance)
+        return metrics
+
+
+def judge_against_scenes(
+    questioner: Questioner,
+    first: Teacher,
+    second: Teacher,
+    images: Sequence[dict],
+    regions: dict[int, torch.Tensor],
+    rounds: int = 5,
+    seed: int = 0,
+) -> dict:
+    """The human evaluation of §3.7, automated: SimDial knows the truth. The questioner asks, ``first``
+    answers (its answers form the history), ``second`` answers the same questions with the same
+    history; each answer that can be judged from the scene graph (``images[i]["graph"]``) is right or
+    wrong. Returns win / lose / tie rates of ``second`` over ``first`` as in Table 3.5."""
+    from ela.sim.gst.simdial import judge, truth_of
+    from ela.sim.world.objects import CATEGORIES
+
+    categories = sorted(CATEGORIES)
+    gen = torch.Generator().manual_seed(seed)
+    dialogs = [{"image_id": im["image_id"], "caption": im["caption"], "rounds": []} for im in images]
+    win = lose = tie = 0
+    for _ in range(rounds):
+        questions = questioner.ask(dialogs, regions, gen)
+        answers_a = first.answer(dialogs, questions, regions, gen)
+        answers_b = second.answer(dialogs, questions, regions, gen)
+        for im, d, q, (a, _), (b, _) in zip(images, dialogs, questions, answers_a, answers_b, strict=True):
+            d["rounds"].append({"question": q, "answer": a})
+            truth = truth_of(q, im["graph"], categories)
+            if truth is None:
+                continue
+            ok_a, ok_b = judge(truth, a), judge(truth, b)
+            win, lose, tie = win + (ok_b and not ok_a), lose + (ok_a and not ok_b), tie + (ok_a == ok_b)
+    n = max(1, win + lose + tie)
+    return {"judged": win + lose + tie, "win": win / n, "lose": lose / n, "tie": tie / n}
+
+
+def silver_accuracy(dialogs: Sequence[dict], graphs: dict[int, dict]) -> dict:
+    """Accuracy of the silver answers the perplexity filter kept and dropped, judged against the scene
+    graphs of in-domain images (does low perplexity mean correct, as §3.3 hypothesizes?)."""
+    from ela.sim.gst.simdial import judge, truth_of
+    from ela.sim.world.objects import CATEGORIES
+
+    categories = sorted(CATEGORIES)
+    tally = {True: [0, 0], False: [0, 0]}  # kept -> [right, judged]
+    for d in dialogs:
+        graph = graphs.get(d["image_id"])
+        if graph is None:
+            continue
+        for r in d["rounds"]:
+            truth = truth_of(r["question"], graph, categories)
+            if truth is not None:
+                tally[bool(r["kept"])][0] += judge(truth, r["answer"])
+                tally[bool(r["kept"])][1] += 1
+    out = {}
+    for kept, (right, judged) in tally.items():
+        name = "kept" if kept else "dropped"
+        out[f"{name}_judged"] = judged
+        out[f"{name}_accuracy"] = right / judged if judged else float("nan")
+    return out
