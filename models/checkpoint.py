@@ -1,41 +1,246 @@
-"""Self-describing checkpoints for ela's small models: the weights, the config dataclass that built
-them and the tokenizer's vocabulary, loaded with ``torch.load(weights_only=True)``."""
+"""One self-describing checkpoint format for every ela model, and its one atomic writer.
+
+A checkpoint is one ``torch.save`` file holding a dict of plain data and tensors:
+
+    format      "ela-checkpoint/2" (files of older formats raise an error that says so)
+    kind        what the weights are: "clip", "cliprt", "cliprt-bc", "dialog", "grounding", ...
+    configs     {name: config as a dict}: what rebuilds the model (dataclasses are stored as asdict)
+    vocabulary  the model's vocabulary, or None: a tokenizer's words (dialog models), or a CLIP-RT
+                policy's language actions, one {"id", "text", "delta"} per action in head order
+    extra       JSON-like facts about the run that wrote it (epoch, role, learner config, metrics)
+    weights     the state dict, on the CPU
+
+:func:`save_checkpoint` writes it through ``ela.platform.store.atomic_file`` (a temporary name in the
+same folder, fsync, rename), so a reader finds the old file or the whole new one, never half of one.
+:func:`load_checkpoint` reads it with ``torch.load(weights_only=True)``; every error names the file.
+Each model module keeps its own small ``save_*``/``load_*`` on top (the configs it stores, how it
+rebuilds itself); the file layout and the writing live only here.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
 
 from ela.models.text import WordTokenizer
+from ela.platform.store import atomic_file
 
-REQUIRED = ("config", "vocab", "state_dict")
+FORMAT = "ela-checkpoint/2"
+KEYS = ("format", "kind", "configs", "vocabulary", "extra", "weights")
+OLD_FORMATS = ("ela-clip/1", "ela-cliprt/1", "ela-cliprt-bc/1")  # one format per model, before this one
+
+
+class CheckpointError(ValueError):
+    """A file that is not a checkpoint this ela can use (the message names the file and why)."""
+
+
+@dataclass
+class Checkpoint:
+    """A checkpoint in memory: what :func:`load_checkpoint` returns and :meth:`save` writes."""
+
+    kind: str  # what the weights are ("clip", "cliprt", ...)
+    weights: dict[str, torch.Tensor]  # the state dict
+    configs: dict[str, Any] = field(default_factory=dict)  # name -> config dict (rebuilds the model)
+    vocabulary: list | None = None  # tokenizer words or language actions (see the module docstring)
+    extra: dict[str, Any] = field(default_factory=dict)  # JSON-like facts about the run
+    path: str = ""  # the file it was loaded from or last saved to
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write this checkpoint to ``path`` atomically (the folder is created); returns the path."""
+        out = save_checkpoint(path, self.kind, self.weights, self.configs, self.vocabulary, self.extra)
+        self.path = str(out)
+        return out
+
+    def config(self, name: str) -> dict[str, Any]:
+        """The stored config ``name``; CheckpointError naming the file if it has none by that name."""
+        if name not in self.configs:
+            raise CheckpointError(
+                f"checkpoint {self.path!r} ({self.kind}) has no config {name!r}; it has "
+                f"{sorted(self.configs)}"
+            )
+        return self.configs[name]
+
+    def load_into(self, model: torch.nn.Module) -> torch.nn.Module:
+        """Load :attr:`weights` into ``model`` strictly; CheckpointError naming the file if they differ."""
+        try:
+            model.load_state_dict(self.weights, strict=True)
+        except RuntimeError as e:
+            raise CheckpointError(
+                f"checkpoint {self.path!r}: its {self.kind} weights do not fit: {e}"
+            ) from None
+        return model
+
+
+def save_checkpoint(
+    path: str | os.PathLike,
+    kind: str,
+    weights: Mapping[str, torch.Tensor],
+    configs: Mapping[str, Any],
+    vocabulary: Sequence | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write one checkpoint file to ``path`` (temporary name, fsync, rename); returns ``Path(path)``.
+
+    ``weights``: a state dict (copied to the CPU). ``configs``: name -> a config dataclass or a dict
+    of plain data, the arguments that rebuild the model. ``vocabulary``: the model's words or
+    actions, or None. ``extra``: plain data about the run. Plain data is what
+    ``torch.load(weights_only=True)`` reads back (None, bool, int, float, str, lists, tuples, dicts
+    with str keys, tensors); anything else raises TypeError naming its key, before a byte is written.
+    """
+    if not isinstance(kind, str) or not kind:
+        raise ValueError(f"save_checkpoint {str(path)!r}: kind={kind!r}, expected a non-empty string")
+    payload = {
+        "format": FORMAT,
+        "kind": kind,
+        "configs": {
+            name: _plain(asdict(c) if is_dataclass(c) else c, f"configs.{name}")
+            for name, c in configs.items()
+        },
+        "vocabulary": None if vocabulary is None else _plain(list(vocabulary), "vocabulary"),
+        "extra": _plain(dict(extra or {}), "extra"),
+        "weights": {k: v.detach().cpu() for k, v in weights.items()},
+    }
+    with atomic_file(path) as f:
+        torch.save(payload, f)
+    return Path(path)
+
+
+def read_file(path: str | os.PathLike) -> Any:
+    """What ``torch.load(path, weights_only=True)`` gives, on the CPU; errors name the file:
+    FileNotFoundError when it is missing, CheckpointError when it cannot be read (half-written,
+    garbage, or holding objects that are not plain data)."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"checkpoint {path!r} does not exist")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, ... by what is wrong
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        reason = first.split(". ")[0][:160]  # torch's first sentence; the rest is advice that does not apply
+        raise CheckpointError(
+            f"checkpoint {path!r} cannot be read ({type(e).__name__}: {reason}); a half-written or foreign "
+            "file? write it again"
+        ) from None
+
+
+def is_ela_checkpoint(payload: Any) -> bool:
+    """Whether ``payload`` (from :func:`read_file`) claims to be an ela checkpoint of any format."""
+    return isinstance(payload, dict) and isinstance(payload.get("format"), str) and "ela" in payload["format"]
+
+
+def from_payload(
+    payload: Any, path: str | os.PathLike, kind: str | Sequence[str] | None = None
+) -> Checkpoint:
+    """The :class:`Checkpoint` in ``payload`` read from ``path``, checked for its format, its keys and
+    (if given) its ``kind`` or one of several kinds; CheckpointError naming the file otherwise."""
+    path = os.fspath(path)
+    if not isinstance(payload, dict) or "format" not in payload:
+        raise CheckpointError(
+            f"checkpoint {path!r} is not an ela checkpoint (no 'format' key; expected {FORMAT!r}); "
+            "a file written by an ela before that format, or by another program? build it again"
+        )
+    found = payload["format"]
+    if found in OLD_FORMATS:
+        raise CheckpointError(
+            f"checkpoint {path!r} has the old format {found!r}; this ela reads {FORMAT!r}: delete it and "
+            "build it again (train again, or rerun the stage or command that wrote it)"
+        )
+    if found != FORMAT:
+        raise CheckpointError(f"checkpoint {path!r}: format {found!r}, expected {FORMAT!r}")
+    missing = [k for k in KEYS if k not in payload]
+    if missing:
+        raise CheckpointError(
+            f"checkpoint {path!r}: missing {', '.join(map(repr, missing))} (format {FORMAT})"
+        )
+    kinds = [kind] if isinstance(kind, str) else list(kind or ())
+    if kinds and payload["kind"] not in kinds:
+        raise CheckpointError(
+            f"checkpoint {path!r} holds a {payload['kind']!r} model, expected {' or '.join(map(repr, kinds))}"
+        )
+    return Checkpoint(
+        kind=payload["kind"],
+        weights=payload["weights"],
+        configs=payload["configs"],
+        vocabulary=payload["vocabulary"],
+        extra=payload["extra"],
+        path=path,
+    )
+
+
+def load_checkpoint(path: str | os.PathLike, kind: str | Sequence[str] | None = None) -> Checkpoint:
+    """Read the checkpoint at ``path`` with ``torch.load(weights_only=True)``; see :func:`from_payload`."""
+    return from_payload(read_file(path), path, kind)
 
 
 class VocabCheckpoint:
-    """Mixin for an ``nn.Module`` built as ``cls(config_cls(**fields))`` that keeps ``self.cfg``."""
+    """Checkpoints of a word-vocabulary model: an ``nn.Module`` built as ``cls(config_cls(**fields))``
+    that keeps ``self.cfg``; its vocabulary is its tokenizer's words. A subclass names its checkpoint
+    kind and its config class: ``class DialogModel(nn.Module, VocabCheckpoint, kind="dialog",
+    config=DialogModelConfig)``."""
 
-    config_cls: type
+    kind: str  # the checkpoints' kind
+    config_cls: type  # the dataclass its constructor takes
 
-    def checkpoint(self, tokenizer: WordTokenizer, **extra: Any) -> dict:
-        """Weights, the config that built them and the vocabulary, plus any ``extra`` entries."""
-        return {
-            "config": asdict(self.cfg),
-            "vocab": tokenizer.vocab,
-            "state_dict": self.state_dict(),
-            **extra,
-        }
+    def __init_subclass__(cls, kind: str = "", config: type | None = None, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if kind:
+            cls.kind = kind
+        if config is not None:
+            cls.config_cls = config
+
+    def checkpoint(self, tokenizer: WordTokenizer, **extra: Any) -> Checkpoint:
+        """The weights, the config that built them and the tokenizer's words, plus ``extra`` facts."""
+        return Checkpoint(self.kind, self.state_dict(), {"model": asdict(self.cfg)}, tokenizer.vocab, extra)
+
+    def save(self, path: str | os.PathLike, tokenizer: WordTokenizer, **extra: Any) -> Path:
+        """Write :meth:`checkpoint` to ``path`` atomically; returns the path."""
+        return self.checkpoint(tokenizer, **extra).save(path)
 
     @classmethod
-    def from_checkpoint(cls, path) -> tuple[Any, WordTokenizer, dict]:
-        """→ (the model in eval mode, its tokenizer, the whole checkpoint dict)."""
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        missing = [k for k in REQUIRED if k not in ckpt] if isinstance(ckpt, dict) else list(REQUIRED)
-        if missing:
-            raise ValueError(
-                f"{path}: not a {cls.__name__} checkpoint (missing {', '.join(map(repr, missing))})"
-            )
-        model = cls(cls.config_cls(**ckpt["config"]))
-        model.load_state_dict(ckpt["state_dict"])
-        return model.eval(), WordTokenizer(ckpt["vocab"]), ckpt
+    def from_checkpoint(cls, path: str | os.PathLike) -> tuple[Any, WordTokenizer, dict]:
+        """→ (the model in eval mode, its tokenizer, the checkpoint's ``extra`` facts)."""
+        ckpt = load_checkpoint(path, cls.kind)
+        try:
+            cfg = cls.config_cls(**ckpt.config("model"))
+        except TypeError as e:
+            raise CheckpointError(
+                f"checkpoint {ckpt.path!r}: its model config does not fit {cls.__name__}: {e}"
+            ) from None
+        model = ckpt.load_into(cls(cfg))
+        return model.eval(), WordTokenizer(ckpt.vocabulary or ()), ckpt.extra
+
+
+def _plain(value: Any, where: str) -> Any:
+    """``value`` as plain data that ``weights_only`` loading accepts (numpy and other number types
+    become Python numbers); TypeError naming ``where`` for anything else."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:  # numpy scalars, 0-d arrays
+        value = value.item()
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value)
+    if isinstance(value, (list, tuple)):
+        items = [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+        return items if isinstance(value, list) else tuple(items)
+    if isinstance(value, Mapping):
+        out = {}
+        for key, v in value.items():
+            if not isinstance(key, str):
+                raise TypeError(f"checkpoint {where}: key {key!r} is a {type(key).__name__}, expected str")
+            out[key] = _plain(v, f"{where}.{key}")
+        return out
+    raise TypeError(
+        f"checkpoint {where}: a {type(value).__name__} ({value!r:.60}) is not plain data "
+        "(None, bool, int, float, str, list, tuple, dict, tensor)"
+    )

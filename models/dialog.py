@@ -86,9 +86,7 @@ class Memory:
                       self.mask.repeat_interleave(n, 0))  # fmt: skip
 
 
-class DialogModel(nn.Module, VocabCheckpoint):
-    config_cls = DialogModelConfig
-
+class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelConfig):
     def __init__(self, cfg: DialogModelConfig):
         super().__init__()
         self.cfg = cfg

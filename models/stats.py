@@ -12,6 +12,8 @@ same unit i. The paired functions work on the differences ``a - b``, so a positi
 - ``sign_test`` / ``mcnemar_exact``: exact binomial tests on the wins and losses of paired outcomes.
 - ``hierarchical_bootstrap`` / ``mean_of_seeds``: intervals pooled over training seeds.
 - ``compare`` / ``compare_seeds``: one directional claim tested, as a ``Finding`` with a verdict.
+- ``unpaired_bootstrap`` / ``unpaired_permutation_test`` / ``compare_unpaired``: the same for two
+  *independent* samples (different units, e.g. the silver answers a filter kept and those it dropped).
 
 Every random function takes a ``seed``; the same seed gives the same interval and p-value. Inputs
 are anything ``np.asarray`` reads (torch tensors too); an empty, non-1-D or non-finite array, or
@@ -428,6 +430,92 @@ def compare(
     return Finding(
         effect, low, high, p_value, diff.size, direction, verdict(low, high, direction), confidence
     )
+
+
+def unpaired_bootstrap(
+    a: Any, b: Any, *, confidence: float = CONFIDENCE, n_resamples: int = 10_000, seed: int = 0
+) -> Interval:
+    """The percentile bootstrap interval of ``mean(a) - mean(b)`` for two independent samples.
+
+    Each sample is resampled on its own (its size kept), so the interval carries both samples' spread;
+    on 1/0 outcomes it is the interval of a difference of two proportions.
+
+    Args:
+        a, b: ``[n_a]`` and ``[n_b]`` per-unit values of two samples of different units (any sizes).
+        confidence, n_resamples, seed: as in ``bootstrap_ci``.
+
+    Returns:
+        ``Interval(point, low, high)`` of ``mean(a) - mean(b)``, in the unit of the values.
+    """
+    a, b = _units(a, "a"), _units(b, "b")
+    _check_confidence(confidence)
+    _check_resamples(n_resamples)
+    point = float(a.mean() - b.mean())
+    rng = np.random.default_rng(seed)
+    replicates = _resampled(a, n_resamples, np.mean, rng) - _resampled(b, n_resamples, np.mean, rng)
+    if np.ptp(replicates) == 0:
+        return Interval(point, point, point)
+    return _percentile_interval(point, replicates, [(1 - confidence) / 2, (1 + confidence) / 2])
+
+
+def unpaired_permutation_test(
+    a: Any, b: Any, *, n_resamples: int = 10_000, seed: int = 0
+) -> PermutationResult:
+    """The two-sample permutation test of ``mean(a) == mean(b)``, two-sided, by Monte Carlo.
+
+    Under the null the pooled units are exchangeable between the samples: each resample deals them
+    out again at random (sizes kept), and the p-value is ``(hits + 1) / (n_resamples + 1)`` with hits
+    the resamples whose ``|mean(a) - mean(b)|`` is at least the observed one.
+
+    Args:
+        a, b: ``[n_a]`` and ``[n_b]`` per-unit values of two independent samples.
+        n_resamples, seed: the random relabellings drawn and their seed.
+
+    Returns:
+        ``PermutationResult(effect, p_value, exact=False)`` with ``effect = mean(a) - mean(b)``.
+    """
+    a, b = _units(a, "a"), _units(b, "b")
+    _check_resamples(n_resamples)
+    pooled, n_a = np.concatenate([a, b]), a.size
+    observed = abs(float(a.mean() - b.mean()))
+    rng, per_chunk = np.random.default_rng(seed), max(1, _BATCH // pooled.size)
+    hits = 0
+    for start in range(0, n_resamples, per_chunk):
+        dealt = rng.permuted(
+            np.broadcast_to(pooled, (min(per_chunk, n_resamples - start), pooled.size)), axis=1
+        )
+        gaps = np.abs(dealt[:, :n_a].mean(axis=1) - dealt[:, n_a:].mean(axis=1))
+        hits += int(np.count_nonzero(gaps >= observed * (1 - _TIE)))
+    return PermutationResult(float(a.mean() - b.mean()), (hits + 1) / (n_resamples + 1), False)
+
+
+def compare_unpaired(
+    a: Any,
+    b: Any,
+    direction: int,
+    *,
+    confidence: float = CONFIDENCE,
+    n_resamples: int = 10_000,
+    seed: int = 0,
+) -> Finding:
+    """``compare`` for two independent samples: the claim that sample ``a``'s mean beats (``+1``) or
+    trails (``-1``) sample ``b``'s.
+
+    Args:
+        a, b: ``[n_a]`` and ``[n_b]`` per-unit values (e.g. 1/0: is the answer right) of different
+            units; pool several training seeds by concatenating their units.
+        direction: as in ``compare``.
+        confidence, n_resamples, seed: as in ``unpaired_bootstrap``.
+
+    Returns:
+        ``Finding`` with ``mean(a) - mean(b)``, its ``unpaired_bootstrap`` interval, the
+        ``unpaired_permutation_test`` p-value, ``n = n_a + n_b`` and the verdict.
+    """
+    verdict(0.0, 0.0, direction)
+    effect, low, high = unpaired_bootstrap(a, b, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    p_value = unpaired_permutation_test(a, b, n_resamples=n_resamples, seed=seed).p_value
+    n = _units(a, "a").size + _units(b, "b").size
+    return Finding(effect, low, high, p_value, n, direction, verdict(low, high, direction), confidence)
 
 
 def compare_seeds(

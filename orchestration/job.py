@@ -26,7 +26,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Self, TypeVar
 
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
 from ela.platform.cluster import connect
@@ -85,7 +85,8 @@ class StagedJob:
     def __init__(self, cfg: JobConfig):
         self.cfg = cfg
         connect(local_ok=True, log_to_driver=False)
-        self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=f"{self.name}-{cfg.preset}")
+        run_name = f"{self.name}-{cfg.preset}"
+        self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=run_name)
         self.store = RunStore(self.tracker.run_id)
         self.state: dict[str, Any] = self.store.read_json(STATE, default={}) or {}
         self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
@@ -94,7 +95,7 @@ class StagedJob:
         self._started = time.perf_counter()
         self.say(f"run {self.tracker.run_id} in {self.store.root}" + (" (resumed)" if cfg.resume else ""))
 
-    def __enter__(self) -> StagedJob:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -186,7 +187,7 @@ class StagedJob:
         args: Callable[[int], tuple] = lambda index: (index,),
         unit: str = "shards",
     ) -> FleetReport:
-        """``run_fleet`` over ``shards`` with ``n_actors`` actors, saying ``label: k/n <unit>`` as shards finish."""
+        """``run_fleet`` of ``shards`` on ``n_actors`` actors, saying ``label: k/n <unit>`` as they end."""
 
         def progress(index: int, result: Any, finished: int, total: int) -> None:
             self.say(f"{label}: {finished}/{total} {unit}", stage=label, finished=finished, total=total)
@@ -211,7 +212,7 @@ class StagedJob:
         return text
 
 
-def run_job(job: type[StagedJob], parse: Callable[[list[str]], JobConfig], argv: list[str] | None = None) -> int:
+def run_job(job: type[StagedJob], parse: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line), run the job to its end; returns the exit status 0."""
     cfg = parse(list(sys.argv[1:] if argv is None else argv))
     with job(cfg) as running:

@@ -166,7 +166,24 @@ def write_dialogs(path: str | os.PathLike, dialogs: Iterable[Dialog], split: str
 
 
 def read_dense(path: str | os.PathLike) -> dict[int, DenseAnnotation]:
-    """Read dense relevance annotations keyed by image id."""
+    """Read dense relevance annotations keyed by image id (VisDial's files annotate one round per
+    image; of a file with several per image, the last one is kept: see ``read_dense_rounds``)."""
+    return {a.image_id: a for a in _read_dense_list(path)}
+
+
+def read_dense_rounds(path: str | os.PathLike) -> dict[tuple[int, int], DenseAnnotation]:
+    """Read dense relevance annotations keyed by ``(image_id, round_id)`` (1-based), for files that
+    annotate several rounds of a dialog (SimDial annotates every round); a repeated key is an error."""
+    dense: dict[tuple[int, int], DenseAnnotation] = {}
+    for i, a in enumerate(_read_dense_list(path)):
+        if (a.image_id, a.round_id) in dense:
+            raise _fail(Path(path), f"annotation {i} (image_id {a.image_id})", f"round_id {a.round_id} "
+                        "is annotated twice")  # fmt: skip
+        dense[a.image_id, a.round_id] = a
+    return dense
+
+
+def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -176,7 +193,7 @@ def read_dense(path: str | os.PathLike) -> dict[int, DenseAnnotation]:
         raise VisDialFormatError(f"{path}: not valid JSON: {err}") from None
     if not isinstance(doc, list):
         raise _fail(path, "top level", "dense annotations must be a list of objects")
-    dense = {}
+    dense = []
     for i, raw in enumerate(doc):
         where = f"annotation {i}"
         if not isinstance(raw, dict):
@@ -193,9 +210,7 @@ def read_dense(path: str | os.PathLike) -> dict[int, DenseAnnotation]:
         round_id = raw["round_id"]
         if not isinstance(round_id, int) or round_id < 1:
             raise _fail(path, where, f"round_id must be a 1-based integer, got {round_id!r}")
-        dense[int(raw["image_id"])] = DenseAnnotation(
-            int(raw["image_id"]), round_id, [float(v) for v in relevance]
-        )
+        dense.append(DenseAnnotation(int(raw["image_id"]), round_id, [float(v) for v in relevance]))
     return dense
 
 

@@ -6,7 +6,7 @@ features (workers/prograsp/train.py) and ``ela bench clip`` all call it.
 
 The pool (:func:`extract_features`) runs FeatureActors over image shards on the supervised fleet
 (workers/fleet.py: ``ray.wait`` backpressure, a dead actor's shards resubmitted on a fresh one). An
-image shard is an ``.npz`` with ``images`` [N, H, W, 3] uint8 (the pair shards of clip_data qualify).
+image shard is an ``.npz`` with ``images`` [N, H, W, 3] uint8 (the pair shards of workers/clip/data qualify).
 Its feature shard, written through the run store under the same index, holds ``global`` [N, D]
 (L2-normalized) and, with ``patches``, ``patch`` [N, P, D] float32. A shard whose feature shard is
 done is skipped, so a rerun or a retried task duplicates nothing.

@@ -3,8 +3,9 @@
 ela's embedded default is ``ela-tiny`` (``model_configs/ela-tiny.json``): a 4-layer, 128-wide ViT on
 128x128 images (patch 16, so 8x8 patches) and a 4-layer text transformer over 32 tokens of open_clip's
 own BPE tokenizer. It is an open_clip model config registered with ``open_clip.add_model_config``, not
-a fork. Checkpoints are self-describing (weights + the ``ClipConfig`` + the open_clip model config) and
-load with ``torch.load(weights_only=True)``.
+a fork. Checkpoints are ``models/checkpoint.py``'s format, kind "clip": the weights, the ``ClipConfig``
+and the open_clip model config, loaded with ``torch.load(weights_only=True)``. ``ClipConfig.pretrained``
+also takes foreign weight files (a bare state dict, or one under ``"state_dict"``, as open_clip ships).
 """
 
 from __future__ import annotations
@@ -22,8 +23,11 @@ import open_clip
 import torch
 import torch.nn.functional as F
 
+from ela.models.checkpoint import Checkpoint, CheckpointError, from_payload, is_ela_checkpoint, read_file
+from ela.models.checkpoint import save_checkpoint as write_checkpoint
+
 MODEL_CONFIG_DIR = Path(__file__).parent / "model_configs"
-CHECKPOINT_FORMAT = "ela-clip/1"
+KIND = "clip"  # the checkpoint kind of a CLIP backbone
 
 
 @dataclass
@@ -114,51 +118,43 @@ def model_config_of(cfg: ClipConfig) -> dict:
 def save_checkpoint(
     model: torch.nn.Module, cfg: ClipConfig, path: str | Path, meta: dict | None = None
 ) -> Path:
-    """Write weights + ``cfg`` + the open_clip model config to ``path`` (temp name, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "clip_config": asdict(replace(cfg, pretrained="")),
-        "model_cfg": model_config_of(cfg),
-        "meta": meta or {},
-        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    """Write a CLIP backbone checkpoint to ``path`` atomically: the weights, ``cfg`` (``pretrained``
+    cleared: the file has the weights) and the open_clip model config; ``meta`` is its ``extra``."""
+    configs = {"clip": replace(cfg, pretrained=""), "open_clip": model_config_of(cfg)}
+    return write_checkpoint(path, KIND, model.state_dict(), configs, extra=meta)
 
 
-def read_checkpoint(path: str | Path) -> dict:
-    """Load a checkpoint file with ``weights_only=True``; an ela checkpoint or a bare state dict."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"CLIP checkpoint {str(path)!r} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict):
-        raise ValueError(f"CLIP checkpoint {str(path)!r} holds a {type(payload).__name__}, expected a dict")
-    if payload.get("format") == CHECKPOINT_FORMAT:
-        return payload
-    state_dict = payload.get("state_dict", payload)
-    state_dict = {k.removeprefix("module."): v for k, v in state_dict.items()}
-    return {"format": None, "clip_config": None, "model_cfg": None, "meta": {}, "state_dict": state_dict}
+def read_checkpoint(path: str | Path) -> Checkpoint:
+    """The weights file at ``path`` (``torch.load(weights_only=True)``): an ela checkpoint of kind
+    "clip", or a foreign file (a bare state dict or one under ``"state_dict"``), then with no configs.
+    FileNotFoundError or CheckpointError (a ValueError) naming the file otherwise."""
+    payload = read_file(path)
+    if is_ela_checkpoint(payload):
+        return from_payload(payload, path, KIND)
+    state_dict = payload.get("state_dict", payload) if isinstance(payload, dict) else payload
+    if not isinstance(state_dict, dict) or not all(isinstance(v, torch.Tensor) for v in state_dict.values()):
+        raise CheckpointError(
+            f"CLIP checkpoint {str(path)!r} holds a {type(payload).__name__} that is neither an ela "
+            "checkpoint nor a state dict of tensors"
+        )
+    weights = {k.removeprefix("module."): v for k, v in state_dict.items()}
+    return Checkpoint(KIND, weights, path=str(path))
 
 
 def load_weights(model: torch.nn.Module, path: str | Path, cfg: ClipConfig) -> dict:
-    """Load the checkpoint at ``path`` into ``model`` (built from ``cfg``); returns its ``meta``."""
-    payload = read_checkpoint(path)
-    if payload["model_cfg"] is not None:
+    """Load the checkpoint at ``path`` into ``model`` (built from ``cfg``); returns its ``extra``."""
+    ckpt = read_checkpoint(path)
+    if "open_clip" in ckpt.configs:
         expected = model_config_of(cfg)
-        if payload["model_cfg"] != expected:
-            saved_name = payload["clip_config"].get("name")
-            diff = sorted(_diff_keys(payload["model_cfg"], expected))
+        if ckpt.configs["open_clip"] != expected:
+            saved_name = ckpt.config("clip").get("name")
+            diff = sorted(_diff_keys(ckpt.configs["open_clip"], expected))
             raise ValueError(
                 f"CLIP checkpoint {str(path)!r} was built for {saved_name!r}, which differs from "
                 f"ClipConfig.name={cfg.name!r} (image_size={cfg.image_size}) at {diff}"
             )
     own = model.state_dict()
-    state_dict = payload["state_dict"]
+    state_dict = ckpt.weights
     missing = sorted(set(own) - set(state_dict))
     unexpected = sorted(set(state_dict) - set(own))
     shapes = [
@@ -173,7 +169,7 @@ def load_weights(model: torch.nn.Module, path: str | Path, cfg: ClipConfig) -> d
             f"unexpected {unexpected[:5]} ({len(unexpected)}), shape mismatches {shapes[:5]}"
         )
     model.load_state_dict(state_dict, strict=True)
-    return payload["meta"]
+    return ckpt.extra
 
 
 def _diff_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -187,12 +183,12 @@ def _diff_keys(a: Any, b: Any, prefix: str = "") -> list[str]:
 
 def load_clip(path: str | Path, device: str = "cpu") -> tuple[torch.nn.Module, Any, Any, ClipConfig]:
     """Rebuild a model from an ela checkpoint alone; returns ``(model, preprocess, tokenizer, cfg)``."""
-    payload = read_checkpoint(path)
-    if payload["clip_config"] is None:
+    ckpt = read_checkpoint(path)
+    if not ckpt.configs:
         raise ValueError(
             f"CLIP checkpoint {str(path)!r} is a bare state dict; pass a ClipConfig to create_clip"
         )
-    cfg = ClipConfig(**{**payload["clip_config"], "pretrained": str(path), "device": device})
+    cfg = ClipConfig(**{**ckpt.config("clip"), "pretrained": str(path), "device": device})
     model, preprocess, tokenizer = create_clip(cfg)
     return model, preprocess, tokenizer, cfg
 

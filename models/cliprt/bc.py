@@ -1,15 +1,17 @@
 """The BC baseline of the CLIP-RT ablation (PAPER.md §5.5): the same encoders, a classifier head.
 
 BC keeps CLIP-RT's context c = f(v) + g(ℓ') (eq. 5.3) and replaces the matching against language
-actions with a linear head over the K vocabulary ids (the discretized 7-D actions), trained with
-cross-entropy. So the only difference to CLIP-RT is whether the action is predicted as a class or
-chosen by its language embedding. Checkpoints hold the weights and the configs and load with
-``torch.load(weights_only=True)``.
+actions with a linear head over the K actions of a vocabulary (the discretized 7-D actions, handed
+over as ``{"id", "text", "delta"}`` data), trained with cross-entropy. So the only difference to
+CLIP-RT is whether the action is predicted as a class or chosen by its language embedding.
+Checkpoints (``models/checkpoint.py``, kind "cliprt-bc") hold the weights, the configs and the
+actions in head order.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,10 +20,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ela.models.checkpoint import load_checkpoint
+from ela.models.checkpoint import save_checkpoint as write_checkpoint
 from ela.models.clip.model import model_config_of
-from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, config_from_dict
+from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, check_actions, config_from_dict
 
-BC_FORMAT = "ela-cliprt-bc/1"
+KIND = "cliprt-bc"  # the checkpoint kind of a BC policy
 
 
 @dataclass
@@ -40,22 +44,33 @@ class BCTrainConfig:
 
 @dataclass
 class BCConfig:
-    """BC = CLIP-RT's encoders (``encoder``) + a linear head over ``num_actions`` ids."""
+    """BC = CLIP-RT's encoders (``encoder``) + a linear head over the K actions of a vocabulary."""
 
     encoder: CLIPRTConfig = field(default_factory=CLIPRTConfig)  # image and instruction encoders
-    num_actions: int = 50  # K, the vocabulary ids the head predicts (Fig. 5.3)
 
 
 class BCModel(nn.Module):
-    """Context encoder of CLIP-RT plus a linear classifier over the action ids."""
+    """Context encoder of CLIP-RT plus a linear classifier over ``actions`` (``{"id", "text",
+    "delta"}`` each, see ``check_actions``): head row k scores ``actions[k]``."""
 
-    def __init__(self, cfg: BCConfig):
+    def __init__(self, cfg: BCConfig, actions: Sequence[dict]):
         super().__init__()
         self.cfg = cfg
+        self.actions = check_actions(actions, "BCModel actions")
+        self.ids = [int(a["id"]) for a in self.actions]  # head row -> vocabulary id
+        self._row = {aid: k for k, aid in enumerate(self.ids)}
         self.encoder = CLIPRT(cfg.encoder)
         dim = int(model_config_of(cfg.encoder.clip)["embed_dim"])
-        self.head = nn.Linear(dim, cfg.num_actions).to(self.encoder.device)
+        self.head = nn.Linear(dim, len(self.ids)).to(self.encoder.device)
         self.eval()
+
+    def rows(self, action_ids: Sequence[int]) -> torch.Tensor:
+        """The head rows of vocabulary ids (a long tensor on the model's device); ValueError for an
+        id the head does not have."""
+        unknown = sorted({int(i) for i in action_ids} - set(self._row))
+        if unknown:
+            raise ValueError(f"action ids {unknown} are not in the BC head's vocabulary (ids {self.ids})")
+        return torch.as_tensor([self._row[int(i)] for i in action_ids], dtype=torch.long, device=self.device)
 
     @property
     def device(self) -> torch.device:
@@ -67,8 +82,8 @@ class BCModel(nn.Module):
 
     def loss(self, batch: dict[str, Any]) -> torch.Tensor:
         """Cross-entropy of the true ``action_ids`` under :meth:`logits` (batch as CLIPRT.loss takes)."""
-        ids = torch.as_tensor(np.asarray(batch["action_ids"], dtype=np.int64), device=self.device)
-        return F.cross_entropy(self.logits(batch["images"], batch["instructions"]), ids)
+        rows = self.rows(batch["action_ids"])
+        return F.cross_entropy(self.logits(batch["images"], batch["instructions"]), rows)
 
 
 class BCPolicy:
@@ -85,17 +100,18 @@ class BCPolicy:
 
     @torch.no_grad()
     def act(self, image: np.ndarray) -> int:
-        """The most likely action id for one uint8 [H, W, 3] frame."""
+        """The vocabulary id of the most likely action for one uint8 [H, W, 3] frame."""
         if self._instruction is None:
             raise RuntimeError("BCPolicy.act before reset(instruction)")
         context = self.model.encoder.encode_image(np.asarray(image)[None]) + self._instruction
-        return int(self.model.head(context)[0].argmax())
+        return self.model.ids[int(self.model.head(context)[0].argmax())]
 
 
 def train_bc(
-    samples: list[dict], model_cfg: BCConfig, cfg: BCTrainConfig, load: Any
+    samples: list[dict], model_cfg: BCConfig, cfg: BCTrainConfig, load: Any, *, actions: Sequence[dict]
 ) -> tuple[BCModel, list[dict]]:
-    """Train BC on samples ({image, instruction, action_id}); ``load`` resolves a sample's image.
+    """Train BC on samples ({image, instruction, action_id}); ``load`` resolves a sample's image;
+    ``actions``: the vocabulary the head classifies over (every sample's id must be one of them).
 
     Returns (the model, one {"epoch", "loss", "train_accuracy"} per epoch)."""
     if len(samples) < cfg.batch_size:
@@ -103,7 +119,10 @@ def train_bc(
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(max(1, cfg.threads))
     enc = model_cfg.encoder
-    model = BCModel(replace(model_cfg, encoder=replace(enc, clip=replace(enc.clip, device=cfg.device))))
+    model = BCModel(
+        replace(model_cfg, encoder=replace(enc, clip=replace(enc.clip, device=cfg.device))), actions
+    )
+    model.rows([s["action_id"] for s in samples])  # every label is a head row, before the first step
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     history = []
     for epoch in range(cfg.epochs):
@@ -118,7 +137,7 @@ def train_bc(
                 "action_ids": [int(s["action_id"]) for s in chunk],
             }
             logits = model.logits(batch["images"], batch["instructions"])
-            ids = torch.as_tensor(batch["action_ids"], device=model.device)
+            ids = model.rows(batch["action_ids"])
             loss = F.cross_entropy(logits, ids)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -132,43 +151,32 @@ def train_bc(
 
 
 def save_bc(model: BCModel, path: str | Path, meta: dict | None = None) -> Path:
-    """Write weights + config to ``path`` (temporary name, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write a BC policy checkpoint to ``path`` atomically: weights, configs and the head's actions."""
     enc = model.cfg.encoder
-    enc = replace(enc, clip=replace(enc.clip, pretrained="", device="cpu"))
-    payload = {
-        "format": BC_FORMAT,
-        "encoder_config": asdict(enc),
-        "num_actions": model.cfg.num_actions,
-        "meta": meta or {},
-        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    cfg = replace(model.cfg, encoder=replace(enc, clip=replace(enc.clip, pretrained="", device="cpu")))
+    configs = {"bc": cfg, "open_clip": model_config_of(cfg.encoder.clip)}
+    return write_checkpoint(path, KIND, model.state_dict(), configs, model.actions, meta)
 
 
 def load_bc(path: str | Path, device: str = "cpu") -> BCModel:
     """Rebuild a BCModel from its checkpoint alone; a wrong file raises naming it."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"BC checkpoint {str(path)!r} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != BC_FORMAT:
-        raise ValueError(f"BC checkpoint {str(path)!r}: expected format {BC_FORMAT!r}")
-    enc = config_from_dict(payload["encoder_config"])
+    ckpt = load_checkpoint(path, KIND)
+    enc = config_from_dict(ckpt.config("bc")["encoder"])
     enc = replace(enc, clip=replace(enc.clip, pretrained="", device=device))
-    model = BCModel(BCConfig(encoder=enc, num_actions=int(payload["num_actions"])))
-    model.load_state_dict(payload["state_dict"], strict=True)
-    return model.eval()
+    actions = check_actions(ckpt.vocabulary or [], f"BC checkpoint {str(path)!r}: its action vocabulary")
+    return ckpt.load_into(BCModel(BCConfig(encoder=enc), actions)).eval()
 
 
 def train_and_save_bc(
-    samples: list[dict], model_cfg: BCConfig, cfg: BCTrainConfig, out_path: str, load: Any
+    samples: list[dict],
+    model_cfg: BCConfig,
+    cfg: BCTrainConfig,
+    out_path: str,
+    load: Any,
+    *,
+    actions: Sequence[dict],
 ) -> list[dict]:
     """`train_bc`, then save to ``out_path``; returns the per-epoch history (one Ray task's work)."""
-    model, history = train_bc(samples, model_cfg, cfg, load)
+    model, history = train_bc(samples, model_cfg, cfg, load, actions=actions)
     save_bc(model, out_path, meta={"epochs": cfg.epochs})
     return history

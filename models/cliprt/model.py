@@ -9,15 +9,18 @@ docstring says why), and trained with the contrastive imitation loss of eq. 5.4.
 The backbone is any open_clip architecture built by :func:`ela.models.clip.model.create_clip`; weights come
 from an open_clip tag, a local checkpoint or nowhere. The CLIP-RT-Action ablation (§5.4.4) only
 changes the text of each action: ``action_text="opaque"`` encodes "action 17" instead of language.
-Checkpoints hold the weights and both configs and load with ``torch.load(weights_only=True)``;
-:func:`cliprt_from_checkpoint` starts a new run from one (every weight, the logit scale and the bias).
+Checkpoints (``models/checkpoint.py``, kind "cliprt") hold the weights, both configs and the policy's
+action vocabulary (one ``{"id", "text", "delta"}`` per language action, handed over as data by the
+worker that trained it); :func:`cliprt_from_checkpoint` starts a new run from one (every weight, the
+logit scale and the bias).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ela.models.checkpoint import Checkpoint, CheckpointError, load_checkpoint
+from ela.models.checkpoint import save_checkpoint as write_checkpoint
 from ela.models.clip.model import (
     ClipConfig,
     _diff_keys,
@@ -37,7 +42,7 @@ from ela.models.clip.model import (
 )
 from ela.models.cliprt.loss import contrastive_imitation_loss, format_prompt
 
-CHECKPOINT_FORMAT = "ela-cliprt/1"
+KIND = "cliprt"  # the checkpoint kind of a CLIP-RT policy
 ACTION_TEXT_STYLES = ("language", "opaque")
 MAX_LOGIT_SCALE = 100.0  # clamp on the exp-scale during training, as in CLIP
 
@@ -146,11 +151,13 @@ class CLIPRT(nn.Module):
     def action_texts(self, texts: list[str], ids: list[int] | None = None) -> list[str]:
         """The strings encoded for actions: ``texts`` as given ("language"), or "action <id>" ("opaque").
 
-        ``ids`` are the low-level action ids (default ``0..K-1``); only "opaque" reads them.
+        ``ids`` are the vocabulary ids of the actions; only "opaque" reads them, and needs them.
         """
         if self.cfg.action_text == "language":
             return list(texts)
-        ids = list(range(len(texts))) if ids is None else list(ids)
+        if ids is None:
+            raise ValueError("ids: action_text='opaque' encodes each action's vocabulary id; none were given")
+        ids = list(ids)
         if len(ids) != len(texts):
             raise ValueError(f"ids: expected {len(texts)} action ids (one per text), got {len(ids)}")
         return [opaque_action_text(i) for i in ids]
@@ -233,42 +240,57 @@ class CLIPRT(nn.Module):
 # --- checkpoints -------------------------------------------------------------------------------------
 
 
-def save_cliprt(model: CLIPRT, path: str | Path, meta: dict | None = None) -> Path:
-    """Write weights + the CLIPRTConfig + the open_clip model config to ``path`` (temp, then rename).
+def check_actions(actions: Sequence[dict], where: str = "actions") -> list[dict]:
+    """``actions`` as a list if it is a policy's action vocabulary: at least one ``{"id": int >= 0,
+    "text": str, "delta": [7 values]}``, ids and texts unique; else ValueError naming ``where``."""
+    actions = list(actions) if isinstance(actions, Sequence) and not isinstance(actions, str) else None
+    if not actions:
+        raise ValueError(f"{where}: expected a non-empty list of {{id, text, delta}} actions")
+    for i, a in enumerate(actions):
+        ok = isinstance(a, dict) and {"id", "text", "delta"} <= set(a)
+        if not ok or isinstance(a["id"], bool) or not isinstance(a["id"], int) or a["id"] < 0:
+            raise ValueError(f"{where}[{i}]: expected {{id: int >= 0, text, delta}}, got {a!r:.80}")
+        if not isinstance(a["text"], str) or len(a["delta"]) != 7:
+            raise ValueError(f"{where}[{i}] (id {a['id']}): expected a text and a 7-element delta")
+    for key in ("id", "text"):
+        values = [a[key] for a in actions]
+        if len(set(values)) != len(values):
+            twice = sorted({v for v in values if values.count(v) > 1}, key=str)
+            raise ValueError(f"{where}: {key}s {twice!r} appear more than once")
+    return actions
 
-    ``meta`` (JSON-like: str, numbers, lists, dicts) is stored as given, e.g. the learner config
-    and the epoch. The backbone's ``pretrained`` source is kept in ``meta["backbone_pretrained"]``;
-    the stored config has it cleared, since the file holds the weights.
+
+def save_cliprt(model: CLIPRT, path: str | Path, actions: Sequence[dict], meta: dict | None = None) -> Path:
+    """Write a CLIP-RT policy checkpoint to ``path`` atomically: the weights, the CLIPRTConfig, the
+    open_clip model config and ``actions``, the K language actions the policy picks from
+    (:func:`check_actions`; the order is the order of its scores).
+
+    ``meta`` (JSON-like: str, numbers, lists, dicts) is stored as given in the checkpoint's
+    ``extra``, e.g. the learner config and the epoch. The backbone's ``pretrained`` source is kept in
+    ``extra["backbone_pretrained"]``; the stored config has it cleared, since the file holds the weights.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     cfg = replace(model.cfg, clip=replace(model.cfg.clip, pretrained="", device="cpu"))
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "cliprt_config": asdict(cfg),
-        "model_cfg": model_config_of(cfg.clip),
-        "meta": {**(meta or {}), "backbone_pretrained": model.cfg.clip.pretrained},
-        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-    return path
+    configs = {"cliprt": cfg, "open_clip": model_config_of(cfg.clip)}
+    extra = {**(meta or {}), "backbone_pretrained": model.cfg.clip.pretrained}
+    actions = check_actions(actions, f"save_cliprt {str(path)!r}: actions")
+    return write_checkpoint(path, KIND, model.state_dict(), configs, actions, extra)
 
 
-def read_cliprt(path: str | Path) -> dict:
-    """The payload of a CLIP-RT checkpoint (``torch.load(weights_only=True)``), checked for its format."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"CLIP-RT checkpoint {str(path)!r} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(
-            f"CLIP-RT checkpoint {str(path)!r}: format {found!r}, expected {CHECKPOINT_FORMAT!r} "
-            "(a CLIP backbone checkpoint goes in ClipConfig.pretrained instead)"
+def read_cliprt(path: str | Path) -> Checkpoint:
+    """The CLIP-RT checkpoint at ``path`` (``torch.load(weights_only=True)``), checked for its kind;
+    FileNotFoundError or CheckpointError (a ValueError) naming the file otherwise."""
+    ckpt = load_checkpoint(path)
+    if ckpt.kind != KIND:
+        hint = (
+            " (a CLIP backbone checkpoint goes in ClipConfig.pretrained instead)"
+            if ckpt.kind == "clip"
+            else ""
         )
-    return payload
+        raise CheckpointError(
+            f"CLIP-RT checkpoint {str(path)!r} holds a {ckpt.kind!r} model, expected {KIND!r}{hint}"
+        )
+    check_actions(ckpt.vocabulary or [], f"CLIP-RT checkpoint {str(path)!r}: its action vocabulary")
+    return ckpt
 
 
 def config_from_dict(data: dict) -> CLIPRTConfig:
@@ -276,18 +298,18 @@ def config_from_dict(data: dict) -> CLIPRTConfig:
     return CLIPRTConfig(**{**data, "clip": ClipConfig(**data["clip"])})
 
 
-def check_fits(cfg: CLIPRTConfig, path: str | Path) -> dict:
-    """The payload of the CLIP-RT checkpoint at ``path``, checked to fit ``cfg``: the same open_clip
-    model config (architecture, image size, context length) and the same ``action_text``.
+def check_fits(cfg: CLIPRTConfig, path: str | Path) -> Checkpoint:
+    """The CLIP-RT checkpoint at ``path``, checked to fit ``cfg``: the same open_clip model config
+    (architecture, image size, context length) and the same ``action_text``.
 
     Raises FileNotFoundError for a missing file and ValueError (naming the file and what differs)
-    for another format, another architecture or another action text.
+    for another format or kind, another architecture or another action text.
     """
-    payload = read_cliprt(path)
-    saved = config_from_dict(payload["cliprt_config"])
+    ckpt = read_cliprt(path)
+    saved = config_from_dict(ckpt.config("cliprt"))
     expected = model_config_of(cfg.clip)
-    if payload["model_cfg"] != expected:
-        diff = sorted(_diff_keys(payload["model_cfg"], expected))
+    if ckpt.config("open_clip") != expected:
+        diff = sorted(_diff_keys(ckpt.config("open_clip"), expected))
         raise ValueError(
             f"CLIP-RT checkpoint {str(path)!r} was built for {saved.clip.name!r} (image_size="
             f"{saved.clip.image_size}), which differs from ClipConfig.name={cfg.clip.name!r} "
@@ -298,33 +320,26 @@ def check_fits(cfg: CLIPRTConfig, path: str | Path) -> dict:
             f"CLIP-RT checkpoint {str(path)!r} was trained with action_text={saved.action_text!r}, "
             f"but CLIPRTConfig.action_text={cfg.action_text!r}"
         )
-    return payload
+    return ckpt
 
 
 def cliprt_from_checkpoint(cfg: CLIPRTConfig, path: str | Path) -> CLIPRT:
     """A CLIPRT built as ``cfg`` holding every weight of the checkpoint at ``path``, its logit scale
     and bias included (``cfg.clip.pretrained`` is not loaded: the file has the weights). Checked by
     :func:`check_fits`; the model is on ``cfg.clip.device``."""
-    payload = check_fits(cfg, path)
-    model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="")))
-    try:
-        model.load_state_dict(payload["state_dict"], strict=True)
-    except RuntimeError as e:
-        raise ValueError(f"CLIP-RT checkpoint {str(path)!r} does not fit CLIPRTConfig: {e}") from None
-    return model
+    ckpt = check_fits(cfg, path)
+    return ckpt.load_into(CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained=""))))
+
+
+def rebuild_cliprt(ckpt: Checkpoint, device: str = "cpu") -> CLIPRT:
+    """The CLIPRT a checkpoint read by :func:`read_cliprt` describes, with its weights, on ``device``."""
+    cfg = config_from_dict(ckpt.config("cliprt"))
+    return ckpt.load_into(CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="", device=device))))
 
 
 def load_cliprt(path: str | Path, device: str = "cpu") -> CLIPRT:
     """Rebuild a CLIPRT from a checkpoint alone (no download: the weights are in the file)."""
-    payload = read_cliprt(path)
-    cfg = config_from_dict(payload["cliprt_config"])
-    cfg = replace(cfg, clip=replace(cfg.clip, pretrained="", device=device))
-    model = CLIPRT(cfg)
-    try:
-        model.load_state_dict(payload["state_dict"], strict=True)
-    except RuntimeError as e:
-        raise ValueError(f"CLIP-RT checkpoint {str(path)!r} does not fit its own config: {e}") from None
-    return model
+    return rebuild_cliprt(read_cliprt(path), device)
 
 
 def state_hash(model: nn.Module) -> str:

@@ -170,9 +170,7 @@ class GroundingConfig:
     utterance_match: bool = False  # each proposal also reads its utterance_match row [max_turns]
 
 
-class GroundingScorer(nn.Module, VocabCheckpoint):
-    config_cls = GroundingConfig
-
+class GroundingScorer(nn.Module, VocabCheckpoint, kind="grounding", config=GroundingConfig):
     """VG's scorer: one logit per proposal from its crop feature and geometry, and the dialog."""
 
     def __init__(self, cfg: GroundingConfig):

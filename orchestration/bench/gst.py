@@ -72,7 +72,7 @@ def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:
 
     connect(local_ok=True, num_cpus=2, log_to_driver=False)
     path = folder / "model.pt"
-    torch.save(_model(tok, args.d_model, args.max_len).checkpoint(tok), path)
+    _model(tok, args.d_model, args.max_len).save(path, tok)
     regions = {i: torch.randn(65, 128) for i in range(args.images)}
     images = [{"image_id": i, "caption": "a table with a red mug"} for i in range(args.images)]
     shard = max(1, args.images // 8)

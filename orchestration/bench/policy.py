@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     console = Console()
     vocabulary = Vocabulary.default()
-    texts, ids = vocabulary.texts, [a.id for a in vocabulary.actions]
+    texts = vocabulary.texts
     frames, instruction, source = render_frames(args.task, args.steps, args.size, args.seed)
     table = Table(title=f"ela bench policy  ({args.steps} steps, K={len(texts)} actions, {args.device})")
     for column in ("model", "cached steps/s", "naive steps/s", "speed-up (cached/naive)", "same choices"):
@@ -111,8 +111,8 @@ def run(args: argparse.Namespace) -> int:
     for name in [m.strip() for m in args.models.split(",") if m.strip()]:
         model = build_model(name, args.device, args.seed)
         with torch.inference_mode():
-            cached = time_policy(Policy(model, texts, ids), instruction, frames)
-            naive = time_policy(NaivePolicy(model, texts, ids), instruction, frames)
+            cached = time_policy(Policy(model, vocabulary), instruction, frames)
+            naive = time_policy(NaivePolicy(model, vocabulary), instruction, frames)
         same = sum(a == b for a, b in zip(cached.choices, naive.choices, strict=True))
         all_same &= same == len(frames)
         table.add_row(

@@ -1,1 +1,1 @@
-"""The CLIP-RT study's report, presets and commands; the entry point is orchestration/cliprt_ablation.py."""
+"""The CLIP-RT study's config, stages, report, presets and commands (entry point: cliprt_ablation.py)."""

@@ -1,7 +1,9 @@
 """What the CLIP-RT ablation shows: success per task, one bar per variant (Fig. 5.26), and a table.
 
 Tasks are ordered by their average episode length (the teleoperated demonstrations' steps, shortest
-first), as in the figure; the table adds the Common and Novel averages and the control rate.
+first), as in the figure; the table adds the Common and Novel averages, the held-out top-1 step
+accuracy of the offline check and the control rate. The claims, with their intervals and the margins
+over the reference baselines, are the findings' (orchestration/cliprt/findings.py).
 """
 
 from __future__ import annotations
@@ -14,15 +16,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ela.orchestration.cliprt.config import LABELS  # noqa: E402
 from ela.sim.tasks import TASKS  # noqa: E402
 
-LABELS = {
-    "cliprt": "CLIP-RT",
-    "cliprt_action": "CLIP-RT-Action",
-    "cliprt_passive": "CLIP-RT-Passive",
-    "cliprt_zero": "CLIP-RT-Zero",
-    "bc": "BC",
-}
+__all__ = ["LABELS", "log_report", "success_chart", "success_of", "summary_table", "task_order"]
 
 
 def task_order(tasks: list[str], lengths: dict[str, float]) -> list[str]:
@@ -55,12 +52,13 @@ def success_chart(results: dict[str, dict], tasks: list[str]):
 
 
 def summary_table(results: dict[str, dict], tasks: list[str]) -> str:
-    """A plain-text table: one row per variant, success (%) per task, Common, Novel, control Hz."""
-    head = ["variant", *tasks, "common", "novel", "Hz"]
+    """A plain-text table: one row per variant, success (%) per task, Common, Novel, held-out top-1
+    step accuracy (%, "-" without an offline check), control Hz."""
+    head = ["variant", *tasks, "common", "novel", "held-out", "Hz"]
     rows = []
     for name, m in results.items():
         cells = [f"{100 * success_of(m, t):.0f}" for t in tasks]
-        for key in ("success/common", "success/novel"):
+        for key in ("success/common", "success/novel", "heldout/accuracy"):
             cells.append(f"{100 * m[key]:.1f}" if key in m else "-")
         rows.append([LABELS.get(name, name), *cells, f"{m.get('control_hz', 0.0):.1f}"])
     widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]

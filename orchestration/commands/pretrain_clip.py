@@ -19,6 +19,7 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from ela.models.checkpoint import FORMAT
 from ela.models.clip.model import ClipConfig, config_hash
 from ela.models.clip.train import TrainConfig
 from ela.platform.config import load_config
@@ -43,6 +44,7 @@ def checkpoint_path(cfg: PretrainConfig) -> Path:
     """``<ELA_HOME>/checkpoints/clip/<name>-<hash>.pt``: where ``cfg``'s result is cached."""
     key = config_hash(
         {
+            "format": FORMAT,  # a new checkpoint format is a new cache entry: old files are not read
             "clip": asdict(replace(cfg.clip, device="cpu")),
             "data": asdict(cfg.data),
             "train": asdict(cfg.train),

@@ -1,1 +1,1 @@
-"""The GST job's stages, report and presets; the entry point is orchestration/gst_iter.py."""
+"""The GST job's config, stages, report and presets; the entry point is orchestration/gst_iter.py."""

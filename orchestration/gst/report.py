@@ -13,6 +13,8 @@ import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from ela.orchestration.job import metric_name  # noqa: E402
+
 COLUMNS = [
     ("ndcg", "NDCG↑"),
     ("mrr", "MRR↑"),
@@ -62,7 +64,7 @@ def log_report(tracker, rows: dict[str, dict], say: Callable[[str], None]) -> No
     last = list(rows)[-1]
     for key, _ in COLUMNS:
         if key in rows[last]:
-            tracker.log_metrics({f"final_{key.replace('@', '_at_')}": rows[last][key]})  # MLflow-legal name
+            tracker.log_metrics({metric_name(f"final_{key}"): rows[last][key]})
     if "ndcg" in rows["teacher"] and "ndcg" in rows[last]:
         delta = 100 * (rows[last]["ndcg"] - rows["teacher"]["ndcg"])
         say(f"{last} vs teacher: NDCG {delta:+.2f} points")

@@ -1,1 +1,1 @@
-"""The PROGrasp job's stages, report, presets and ``ela grasp``; its entry point is prograsp_eval.py."""
+"""The PROGrasp job's config, stages, report, presets and ``ela grasp`` (entry point: prograsp_eval.py)."""

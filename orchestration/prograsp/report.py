@@ -1,7 +1,11 @@
 """What the PROGrasp evaluation shows: Table 4.1 (Acc@0.5/0.9 per method and split), Table 4.4
 (questions until IoU > 0.5) and Fig. 4.5 (Acc@0.9 on val over λ and T, with the upper bound per T),
 all computed from the per-record rows of ``workers/prograsp/evaluator.py``; Table 4.5 (online
-object discovery / grasp success) from ``workers/prograsp_online.summarize``."""
+object discovery / grasp success) from ``workers/prograsp/online.summarize``.
+
+``record_outcomes`` and ``online_outcomes`` are the same results per evaluation unit (a record, an
+online scene), every method's list in the same unit order, so that two methods pair on the same
+units in the findings (orchestration/prograsp/findings.py)."""
 
 from __future__ import annotations
 
@@ -17,11 +21,16 @@ from rich.table import Table  # noqa: E402
 from ela.models.metrics import accuracy_at_iou, iou  # noqa: E402
 from ela.models.prograsp.pragmatic import pragmatic_scores  # noqa: E402
 from ela.sim.prograsp.sim_user import answer_kind  # noqa: E402
+from ela.workers.prograsp.online import METHODS as ONLINE_METHODS  # noqa: E402
 
 # method -> λ of line 7 (None: not a pragmatic-inference method)
 PRAGMATIC = {"PROGrasp": None, "LiteralGrasp": 0.0, "A-int-only": 1.0}  # PROGrasp's λ is configured
-METHODS = ("Random", "SilentGrasp", "GDH", "A-int-only", "LiteralGrasp", "PROGrasp", "Upper bound")
-EFFICIENCY = ("Random", "A-int-only", "LiteralGrasp", "PROGrasp")
+# the reference baselines first: a random box of the image, a random candidate of R (Table 4.4's Random)
+METHODS = ("Random proposal", "Random candidate", "SilentGrasp", "GDH", "A-int-only", "LiteralGrasp",
+           "PROGrasp", "Upper bound")  # fmt: skip
+EFFICIENCY = ("Random candidate", "A-int-only", "LiteralGrasp", "PROGrasp")
+ONLINE_NAMES = dict(zip(ONLINE_METHODS, ("SilentGrasp", "LiteralGrasp", "PROGrasp", "Random proposal"),
+                        strict=True))  # fmt: skip
 
 
 def chosen_box(rnd: dict, lam: float) -> list[float]:
@@ -37,7 +46,9 @@ def predicted(row: dict, method: str, T: int, lam: float) -> list[float] | None:
         return row["silent"]
     if method == "GDH":
         return row["gdh"]
-    if method == "Random":
+    if method == "Random proposal":  # absent from rows written before the baseline existed
+        return row.get("random_proposal")
+    if method == "Random candidate":
         return rnd["candidates"][rnd["random"]]
     if method == "Upper bound":  # the best candidate in the accumulated set R
         return rnd["candidates"][int(np.argmax(np.asarray(iou(rnd["candidates"], row["target"])).ravel()))]
@@ -54,18 +65,65 @@ def accuracy(rows: Sequence[dict], method: str, T: int, lam: float) -> dict[str,
             "n": float(len(pairs))}  # fmt: skip
 
 
+def questions_until_found(row: dict, method: str, T: int, lam: float) -> int:
+    """Table 4.4 on one record: the rounds (1..T) until r̂ has IoU > 0.5 with the target (the dialog
+    ends as soon as it does; a dialog that never gets there counts T)."""
+    for t in range(1, T + 1):
+        if float(iou(predicted(row, method, t, lam), row["target"])) > 0.5:
+            return t
+    return T
+
+
 def questions_needed(rows: Sequence[dict], method: str, T: int, lam: float) -> float:
-    """Table 4.4: the mean number of rounds until r̂ has IoU > 0.5 with the target, at most ``T``
-    (the dialog ends as soon as it does; a dialog that never gets there counts T)."""
-    counts = []
-    for row in rows:
-        n = T
-        for t in range(1, T + 1):
-            if float(iou(predicted(row, method, t, lam), row["target"])) > 0.5:
-                n = t
-                break
-        counts.append(n)
-    return float(np.mean(counts))
+    """Table 4.4: the mean of ``questions_until_found`` over the records."""
+    return float(np.mean([questions_until_found(row, method, T, lam) for row in rows]))
+
+
+def record_outcomes(rows: Sequence[dict], T: int, lam: float) -> dict:
+    """Every method's result per record of one split, paired by record.
+
+    Returns:
+        ``{"ids": [record id, sorted], "hit": {method: [1/0: IoU > 0.5 with the target]},
+        "questions": {method: [questions_until_found]}}`` (questions for the dialog methods of Table
+        4.4); element i of every list is record ``ids[i]``. A method without a box on every record
+        (GDH on a split without dialogs) is left out.
+    """
+    rows = sorted(rows, key=lambda r: r["id"])
+    ids = [r["id"] for r in rows]
+    if len(set(ids)) != len(ids):
+        twice = sorted({i for i in ids if ids.count(i) > 1})
+        raise ValueError(f"record_outcomes: record ids {twice[:5]} appear more than once")
+    hit, questions = {}, {}
+    for method in METHODS:
+        boxes = [predicted(r, method, T, lam) for r in rows]
+        if not rows or any(b is None for b in boxes):
+            continue
+        hit[method] = [int(float(iou(b, r["target"])) > 0.5) for b, r in zip(boxes, rows, strict=True)]
+        if method in EFFICIENCY:
+            questions[method] = [questions_until_found(r, method, T, lam) for r in rows]
+    return {"ids": ids, "hit": hit, "questions": questions}
+
+
+def online_outcomes(episodes: Sequence[dict]) -> dict:
+    """Every online method's result per scene, paired by scene (the episodes of one seed).
+
+    Returns:
+        ``{"ids": [scene id, by shard index], "discovered": {method: [1/0]}, "grasp_success": {method:
+        [1/0]}}`` under the methods' table names (SilentGrasp, ...); a method missing on a scene is
+        left out.
+    """
+    by_index: dict[int, dict[str, dict]] = {}
+    for e in episodes:
+        by_index.setdefault(int(e["index"]), {})[e["method"]] = e
+    order = sorted(by_index)
+    ids = [next(iter(by_index[i].values()))["id"] for i in order]
+    out: dict = {"ids": ids, "discovered": {}, "grasp_success": {}}
+    for method, name in ONLINE_NAMES.items():
+        if not order or any(method not in by_index[i] for i in order):
+            continue
+        for key in ("discovered", "grasp_success"):
+            out[key][name] = [int(bool(by_index[i][method][key])) for i in order]
+    return out
 
 
 def split_results(rows: Sequence[dict], T: int, lam: float) -> dict[str, dict[str, float]]:
@@ -156,16 +214,11 @@ def sweep_figure(result: dict):
     return fig
 
 
-def metric_name(key: str) -> str:
-    """An MLflow-legal metric name (``acc@0.5`` → ``acc_at_0.5``)."""
-    return key.replace("@", "_at_")
-
-
 ONLINE_GROUPS = (("ambiguous", "Ambiguous"), ("non_ambiguous", "Non-Ambiguous"), (None, "Total"))
 
 
 def online_metrics(summary: dict) -> dict[str, float]:
-    """One method's Table 4.5 figures (``prograsp_online.summarize``) as flat metrics: ``discovery``,
+    """One method's Table 4.5 figures (``workers/prograsp/online.summarize``) as flat metrics: ``discovery``,
     ``grasp_success``, ``questions``, ``episodes`` and the same prefixed ``ambiguous_`` and
     ``non_ambiguous_``."""
     out = {k: float(v) for k, v in summary.items() if not isinstance(v, dict)}

@@ -1,49 +1,53 @@
-"""The stages of the PROGrasp job (see prograsp_eval.py): each a method whose result is kept in the
-run's ``state.json`` and whose MLflow run is nested under the job's, so a resumed job skips what
-finished. Per-record evaluation rows and online episodes live in the run store (``eval/<split>`` and
-``online/episodes`` shards), so a resumed stage skips the shards that finished."""
+"""The stages of the PROGrasp job (see prograsp_eval.py) on the staged-job base (orchestration/job.py):
+each a method whose result is kept in the run's ``state.json`` and whose MLflow run is nested under
+the job's, so a resumed job skips what finished. Per-record evaluation rows and online episodes live
+in the run store (``eval/<split>`` and ``online/episodes`` shards), so a resumed stage skips the shards
+that finished.
+
+Training seeds (``seeds=N``): the data, the CLIP and the features are made once; each seed k trains
+the modules with seed ``seed + k`` and runs the offline check, the evaluation and the online episodes
+with them. The first seed's stages, checkpoints and shards have the plain names (``train``,
+``checkpoints/vg.pt``, ``eval/<split>``); seed k >= 1 runs inside stage ``seed<k>`` with its own
+(``seed1/train``, ``checkpoints/seed1/vg.pt``, ``eval/seed1/<split>``, ``online/seed1/episodes``).
+Every seed's per-unit outcomes go to ``outcomes/[seed<k>/]{<split>,online,check}.json``, and the
+report pools them into the findings (orchestration/prograsp/findings.py)."""
 
 from __future__ import annotations
 
-import shutil
-import time
-from collections.abc import Callable
+import json
 from dataclasses import replace
-from pathlib import Path
-from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 import ray
-import torch
 from rich.console import Console
 
+from ela.orchestration.commands.pretrain_clip import clip_checkpoint
+from ela.orchestration.findings import FindingsReport
+from ela.orchestration.job import StagedJob
+from ela.orchestration.prograsp.config import EVAL_SPLITS, SIZE_KEYS, PrograspEvalConfig
+from ela.orchestration.prograsp.findings import check_text, prograsp_findings
 from ela.orchestration.prograsp.report import (
+    ONLINE_NAMES,
     accuracy_table,
     answer_shares,
     answers_table,
     efficiency_table,
-    metric_name,
     online_metrics,
+    online_outcomes,
     online_table,
+    record_outcomes,
     split_results,
     sweep,
     sweep_figure,
 )
-from ela.orchestration.prograsp_eval import PrograspEvalConfig
-from ela.platform.cluster import connect
 from ela.platform.imdial import read_split
-from ela.platform.store import RunStore
-from ela.platform.tracking import Tracker
-from ela.workers.fleet import run_fleet
-from ela.workers.prograsp.evaluator import PrograspEvalActor, split_files
+from ela.workers.prograsp.evaluator import PrograspEvalActor, check_split_task, split_files
 from ela.workers.prograsp.online import METHODS as ONLINE_METHODS
 from ela.workers.prograsp.online import OnlineConfig, summarize
 from ela.workers.prograsp.online_actors import STAGE as ONLINE_STAGE
 from ela.workers.prograsp.online_actors import PrograspOnlineActor
 from ela.workers.prograsp.train import MODULES, encode_split_task, train_module_task
-
-EVAL_SPLITS = ("val", "test-seen", "test-unseen", "test-cluttered")
-ONLINE_NAMES = dict(zip(ONLINE_METHODS, ("SilentGrasp", "LiteralGrasp", "PROGrasp"), strict=True))
 
 
 @ray.remote(num_cpus=1, max_retries=1, max_calls=1)  # a fresh process: MuJoCo's EGL context goes with it
@@ -54,42 +58,10 @@ def generate_split(out_dir: str, split: str, n: int, seed: int, image_size: int)
     return str(generate_imdial_sim(out_dir, {split: n}, seed=seed, image_size=image_size)[split])
 
 
-class PrograspJob:
-    def __init__(self, cfg: PrograspEvalConfig):
-        self.cfg = cfg
-        connect(local_ok=True, log_to_driver=False)
-        self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=f"prograsp-{cfg.preset}")
-        self.store = RunStore(self.tracker.run_id)
-        self.state: dict[str, Any] = self.store.read_json("state.json", default={}) or {}
-        self.say(f"run {self.tracker.run_id} in {self.store.root}" + (" (resumed)" if cfg.resume else ""))
-
-    def __enter__(self) -> PrograspJob:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        status = "FINISHED" if exc_type is None else "KILLED" if exc_type is KeyboardInterrupt else "FAILED"
-        self.tracker.end(status)
-
-    def say(self, text: str) -> None:
-        print(f"[prograsp] {text}", flush=True)
-
-    def stage(self, name: str, fn: Callable[[], dict], params: dict | None = None) -> dict:
-        """Run ``fn`` as the nested MLflow run ``name`` unless a previous attempt finished it."""
-        if name in self.state:
-            self.say(f"{name}: done earlier, skipped")
-            return self.state[name]
-        self.say(f"{name}: started")
-        start = time.perf_counter()
-        with self.tracker.stage(name, params):
-            result = fn()
-            result["seconds"] = round(time.perf_counter() - start, 2)
-            self.tracker.log_metrics(
-                {metric_name(k): v for k, v in result.items() if isinstance(v, int | float)}
-            )
-        self.state[name] = result
-        self.store.write_json("state.json", self.state)
-        self.say(f"{name}: finished in {result['seconds']:.1f} s")
-        return result
+class PrograspJob(StagedJob):
+    name = "prograsp"
+    cfg: PrograspEvalConfig
+    findings_text: str = ""  # the findings table, printed last (after the stage summary)
 
     def split_path(self, split: str) -> str:
         return self.state["data"][split]
@@ -97,24 +69,53 @@ class PrograspJob:
     def features_path(self, split: str) -> str:
         return self.store.path("features", f"{split}.pt")
 
+    @staticmethod
+    def prefix(k: int) -> str:
+        """What seed ``k``'s stage, checkpoint, shard and outcome names start with ("" for the first)."""
+        return f"seed{k}/" if k else ""
+
+    def eval_stage(self, k: int) -> str:
+        """The run store's stage of seed ``k``'s evaluation shards (``eval/<split>`` below it)."""
+        return f"eval/seed{k}" if k else "eval"
+
+    def online_stage(self, k: int) -> str:
+        return f"online/seed{k}/episodes" if k else ONLINE_STAGE
+
     # ---------------------------------------------------------------- the job
 
-    def run(self) -> None:
-        if not self.cfg.resume:
-            self.tracker.log_config(self.cfg)
+    def stages(self) -> tuple[dict, dict | None, dict]:
+        """The plan of prograsp_eval.py's docstring; returns what ``report`` tabulates."""
         self.stage("data", self.generate)
-        clip = self.stage("clip", self.clip_checkpoint)["checkpoint"]
+        clip_path = self.store.path("checkpoints", "clip.pt")  # beside the modules: one folder has them all
+        clip = self.stage("clip", lambda: clip_checkpoint(self.cfg.clip, clip_path, self.cfg.seed))
+        clip = clip["checkpoint"]
         self.stage("features", lambda: self.encode(clip))
-        ckpts = self.stage("train", lambda: self.train(clip))
-        self.stage("evaluate", lambda: self.evaluate(clip, ckpts))
-        results = {s: self.stage(f"eval-{s}", lambda s=s: self.summarize(s)) for s in self.splits()}
-        if "val" in results:
+        tables = self.train_and_evaluate(0, clip)
+        for k in range(1, self.cfg.seeds):  # the findings pool the seeds; the tables show the first
+            self.stage(f"seed{k}", lambda k=k: self.another_seed(k, clip))
+        return tables
+
+    def another_seed(self, k: int, clip: str) -> dict:
+        """Seed ``k`` >= 1 as stage ``seed<k>``, its own stages nested under it."""
+        self.train_and_evaluate(k, clip)
+        return {"seed": self.cfg.seed + k}
+
+    def train_and_evaluate(self, k: int, clip: str) -> tuple[dict, dict | None, dict]:
+        """Training seed ``k``'s stages: train → check → evaluate → eval-<split> (→ sweep, first seed
+        only) → online; returns its tables (``report``'s input)."""
+        p = self.prefix(k)
+        ckpts = self.stage(f"{p}train", lambda: self.train(clip, k))
+        if "val" in self.splits():
+            self.stage(f"{p}check", lambda: self.check(clip, ckpts, k))
+        self.stage(f"{p}evaluate", lambda: self.evaluate(clip, ckpts, k))
+        results = {s: self.stage(f"{p}eval-{s}", lambda s=s: self.summarize(s, k)) for s in self.splits()}
+        if k == 0 and "val" in results:
             self.stage("sweep", self.sweep)
         online = None
         if self.cfg.online.episodes > 0:
-            online = self.stage("online", lambda: self.online(clip, ckpts))["methods"]
+            online = self.stage(f"{p}online", lambda: self.online(clip, ckpts, k))["methods"]
         answers = {s: r["answers"] for s, r in results.items() if "answers" in r}
-        self.report({s: r["methods"] for s, r in results.items()}, online, answers)
+        return {s: r["methods"] for s, r in results.items()}, online, answers
 
     def splits(self) -> list[str]:
         return [s for s in EVAL_SPLITS if self.cfg.sizes.as_splits()[s] > 0]
@@ -130,98 +131,96 @@ class PrograspJob:
         }
         return {s: ray.get(r) for s, r in refs.items()}
 
-    def clip_checkpoint(self) -> dict:
-        """The sim-pretrained tiny CLIP when ``clip_pretrain``, else ``clip`` as configured (a tag, a
-        file or a seeded random init) saved into the run."""
-        from ela.models.clip.model import create_clip, save_checkpoint
-
-        if self.cfg.clip_pretrain and not self.cfg.clip.pretrained:
-            from ela.orchestration.commands.pretrain_clip import PretrainConfig, ensure_pretrained_clip
-
-            cached = ensure_pretrained_clip(PretrainConfig(clip=replace(self.cfg.clip, device="cpu")))
-            path = self.store.path("checkpoints", "clip.pt")  # beside the modules: one folder has them all
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(cached, path)
-            return {"checkpoint": path, "pretrained_from": str(cached)}
-        torch.manual_seed(self.cfg.seed)
-        model, _, _ = create_clip(self.cfg.clip)
-        return {
-            "checkpoint": str(
-                save_checkpoint(model, self.cfg.clip, self.store.path("checkpoints", "clip.pt"))
-            )
-        }
-
     def encode(self, clip: str) -> dict:
         splits = ["train", *self.splits()]
         refs = [encode_split_task.remote(self.split_path(s), clip, self.features_path(s), self.cfg.features)
                 for s in splits]  # fmt: skip
         return {f"crops_{s}": r["crops"] for s, r in zip(splits, ray.get(refs), strict=True)}
 
-    def train(self, clip: str) -> dict:
-        """VG, Q-gen and A-int at once (one task each); each module's metrics in its own nested run."""
-        cfg = replace(self.cfg.train, seed=self.cfg.seed)
-        paths = {m: self.store.path("checkpoints", f"{m}.pt") for m in MODULES}
+    def train(self, clip: str, k: int = 0) -> dict:
+        """VG, Q-gen and A-int of seed ``k`` at once (one task each, seed ``seed + k``); each module's
+        metrics in its own nested run."""
+        cfg = replace(self.cfg.train, seed=self.cfg.seed + k)
+        paths = {m: self.store.path("checkpoints", f"{self.prefix(k)}{m}.pt") for m in MODULES}
         refs = {m: train_module_task.remote(m, cfg, self.split_path("train"), self.features_path("train"),
                                             clip, paths[m]) for m in MODULES}  # fmt: skip
         out = {}
         for module, ref in refs.items():
             metrics = ray.get(ref)
-            with self.tracker.stage(module):
-                self.tracker.log_metrics(metrics)
+            self.log_run(module, metrics)
             self.say(f"train {module}: {metrics}")
             out[module] = paths[module]
         return out
 
-    def evaluate(self, clip: str, ckpts: dict) -> dict:
+    def check(self, clip: str, ckpts: dict, k: int = 0) -> dict:
+        """The offline check before the evaluation: VG's top-1 and A-int's pick of the target on val's
+        gold rounds beside chance (one task); printed, its means logged, its units in ``outcomes/``."""
+        cfg = replace(self.cfg.eval, seed=self.cfg.seed + k)
+        ref = check_split_task.remote(clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg,
+                                      self.split_path("val"), self.features_path("val"))  # fmt: skip
+        units = ray.get(ref)
+        self.store.write_json(f"outcomes/{self.prefix(k)}check.json", units)
+        for line in check_text(units, self.cfg.seed + k).splitlines():
+            self.say(line)
+        out = {"rounds": len(units["ids"])}
+        for module, hit in (("vg", "vg_top1"), ("aint", "aint_target")):
+            if units["ids"]:
+                out[hit] = float(np.mean(units[module]["hit"]))
+                out[f"{module}_chance"] = float(np.mean(units[module]["chance"]))
+        return out
+
+    def evaluate(self, clip: str, ckpts: dict, k: int = 0) -> dict:
         """Every split's records through Algorithm 1 on a fleet of evaluation actors, shard by shard."""
+        stage = self.eval_stage(k)
         jobs = []
         for split in self.splits():
             _, records = read_split(self.split_path(split))
             ids = [r.id for r in records]
-            for k, i in enumerate(range(0, len(ids), self.cfg.shard_size)):
+            for shard, i in enumerate(range(0, len(ids), self.cfg.shard_size)):
                 jobs.append(
                     (
                         split,
-                        k,
+                        shard,
                         self.split_path(split),
                         self.features_path(split),
                         ids[i : i + self.cfg.shard_size],
                     )
                 )
-        cfg = replace(self.cfg.eval, seed=self.cfg.seed)
-        args = (self.store, clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg)
+        cfg = replace(self.cfg.eval, seed=self.cfg.seed + k)
+        args = (self.store, clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg, stage)
 
-        def progress(index, result, finished, total):
-            self.say(f"evaluate: {finished}/{total} shards")
-
-        def done(k: int) -> bool:
-            return self.store.is_done(f"eval/{jobs[k][0]}", jobs[k][1])
+        def done(i: int) -> bool:
+            return self.store.is_done(f"{stage}/{jobs[i][0]}", jobs[i][1])
 
         make = lambda slot: PrograspEvalActor.remote(*args)  # noqa: E731
-        shards = list(range(len(jobs)))
-        report = run_fleet(
-            make, "evaluate_shard", shards, self.cfg.actors, done, lambda k: jobs[k], on_result=progress
-        )
+        shards, args_of = list(range(len(jobs))), jobs.__getitem__
+        label = f"{self.prefix(k)}evaluate"
+        report = self.fleet(label, make, "evaluate_shard", shards, self.cfg.actors, done, args_of)
         return {"shards": len(jobs), "restarts": report.restarts}
 
-    def rows(self, split: str) -> list[dict]:
-        return list(self.store.iter_jsonl(f"eval/{split}"))
+    def rows(self, split: str, k: int = 0) -> list[dict]:
+        return list(self.store.iter_jsonl(f"{self.eval_stage(k)}/{split}"))
 
-    def summarize(self, split: str) -> dict:
-        """One split's Table 4.1 / 4.4 numbers; each method is a run nested under the split's run."""
-        rows = self.rows(split)
-        methods = split_results(rows, self.cfg.eval.rounds, self.cfg.lam)
+    def summarize(self, split: str, k: int = 0) -> dict:
+        """One split's Table 4.1 / 4.4 numbers; each method is a run nested under the split's run. Every
+        method's per-record outcomes go to ``outcomes/[seed<k>/]<split>.json`` (and the run)."""
+        rows = self.rows(split, k)
+        T, lam = self.cfg.pragmatic.rounds, self.cfg.pragmatic.lam
+        outcomes = {"split": split, "seed": self.cfg.seed + k, "T": T, "lam": lam,
+                    **record_outcomes(rows, T, lam)}  # fmt: skip
+        self.store.write_json(f"outcomes/{self.prefix(k)}{split}.json", outcomes)
+        self.tracker.log_text(json.dumps(outcomes), f"outcomes/{split}.json")
+        methods = split_results(rows, T, lam)
         for method, metrics in methods.items():
-            with self.tracker.stage(method, {"split": split, "T": self.cfg.eval.rounds}):
-                self.tracker.log_metrics({metric_name(k): v for k, v in metrics.items()})
+            self.log_run(method, metrics, {"split": split, "T": T})
         answers = answer_shares(rows)
         self.tracker.log_metrics({f"answers_{k}": v for k, v in answers.items()})
-        self.tracker.log_text(_dialogs_text(rows[:10], self.cfg.lam), f"samples/{split}.txt")
+        self.tracker.log_text(_dialogs_text(rows[:10], lam), f"samples/{split}.txt")
         return {"records": len(rows), "methods": methods, "answers": answers}
 
     def sweep(self) -> dict:
-        """Fig. 4.5 on val: Acc@0.9 over λ for T = 1..eval.rounds, with the upper bound per T."""
-        Ts = list(range(1, self.cfg.eval.rounds + 1))
+        """Fig. 4.5 on val: Acc@0.9 over λ for T = 1..pragmatic.rounds, with the upper bound per T."""
+        Ts = list(range(1, self.cfg.pragmatic.rounds + 1))
         result = sweep(self.rows("val"), self.cfg.sweep_lams, Ts)
         for T in Ts:
             for k, lam in enumerate(result["lams"]):
@@ -235,40 +234,37 @@ class PrograspJob:
         return {"acc": {str(T): v for T, v in result["acc"].items()}, "lams": result["lams"],
                 "upper": {str(T): v for T, v in result["upper"].items()}}  # fmt: skip
 
-    def online(self, clip: str, ckpts: dict) -> dict:
+    def online(self, clip: str, ckpts: dict, k: int = 0) -> dict:
         """Table 4.5: every method grasps the first ``online.episodes`` test-seen scenes on a fleet of
         online actors, the last ``online.non_ambiguous`` of them reduced to the target as the only
-        candidate; each method's figures in a run nested under this stage's."""
+        candidate; each method's figures in a run nested under this stage's, its per-scene outcomes
+        in ``outcomes/[seed<k>/]online.json``."""
         n = self.cfg.online.episodes
         split = self.split_path("test-seen")
         _, records = read_split(split)
         if n > len(records):
             raise ValueError(f"online.episodes={n}: {split} has only {len(records)} records")
         single = round(n * self.cfg.online.non_ambiguous)
-        jobs = [
-            (i, split, records[i].id, i >= n - single, self.cfg.eval.rounds, self.cfg.lam) for i in range(n)
-        ]
-        cfg = replace(self.cfg.eval, seed=self.cfg.seed)
+        T, lam = self.cfg.pragmatic.rounds, self.cfg.pragmatic.lam
+        jobs = [(i, split, records[i].id, i >= n - single, T, lam) for i in range(n)]
         online = OnlineConfig(image_size=self.cfg.image_size)
-        args = (self.store, clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg, self.cfg.features, online,
-                self.cfg.grasp)  # fmt: skip
-
-        def progress(index, result, finished, total):
-            self.say(f"online: {finished}/{total} scenes")
+        stage, cfg = self.online_stage(k), replace(self.cfg.eval, seed=self.cfg.seed + k)
+        args = (self.store, clip, ckpts["vg"], ckpts["qgen"], ckpts["aint"], cfg, self.cfg.features,
+                online, self.cfg.grasp, stage)  # fmt: skip
 
         make = lambda slot: PrograspOnlineActor.remote(*args)  # noqa: E731
-        report = run_fleet(make, "run_scene", list(range(n)), self.cfg.actors,
-                           lambda k: self.store.is_done(ONLINE_STAGE, k), lambda k: jobs[k],
-                           on_result=progress)  # fmt: skip
-        rows = [r for r in self.store.iter_jsonl(ONLINE_STAGE) if r["index"] < n]
+        done = lambda i: self.store.is_done(stage, i)  # noqa: E731
+        report = self.fleet(f"{self.prefix(k)}online", make, "run_scene", list(range(n)), self.cfg.actors,
+                            done, jobs.__getitem__, unit="scenes")  # fmt: skip
+        rows = [r for r in self.store.iter_jsonl(stage) if r["index"] < n]
+        self.store.write_json(f"outcomes/{self.prefix(k)}online.json", online_outcomes(rows))
         methods = {}
         for method, name in ONLINE_NAMES.items():
             methods[name] = summarize([r for r in rows if r["method"] == method])
             params = {"episodes": n, "non_ambiguous_scenes": single}
-            if method != "silent":  # SilentGrasp asks nothing: neither T nor λ applies
-                params.update(T=cfg.rounds, lam=0.0 if method == "literal" else self.cfg.lam)
-            with self.tracker.stage(name, params):
-                self.tracker.log_metrics(online_metrics(methods[name]))
+            if method in ("literal", "prograsp"):  # SilentGrasp and the random proposal ask nothing
+                params.update(T=T, lam=0.0 if method == "literal" else lam)
+            self.log_run(name, online_metrics(methods[name]), params)
         self.tracker.log_text(_episodes_text(rows), "samples/online.txt")
         return {
             "episodes": n,
@@ -277,12 +273,17 @@ class PrograspJob:
             "methods": methods,
         }
 
-    def report(self, results: dict[str, dict], online: dict[str, dict] | None = None,
-               answers: dict[str, dict] | None = None) -> None:  # fmt: skip
-        """Print Tables 4.1, 4.4 and 4.5 (rich) and log them to the job's run with the headline metrics."""
+    def report(self, tables: tuple[dict, dict | None, dict]) -> None:
+        """Print Tables 4.1, 4.4 and 4.5 (rich; the first seed's) and log them to the job's run with the
+        headline metrics; then the findings over every seed (``report/findings.{json,md}`` in the run
+        directory and on the run), whose table the log ends with."""
+        results, online, answers = tables
         console = Console(record=True, width=150)
-        T, lam = self.cfg.eval.rounds, self.cfg.lam
-        console.print(accuracy_table(results, f"Target discovery (Table 4.1): Acc@IoU, T = {T}, λ = {lam}"))
+        T, lam = self.cfg.pragmatic.rounds, self.cfg.pragmatic.lam
+        title = f"Target discovery (Table 4.1): Acc@IoU, T = {T}, λ = {lam}"
+        if self.cfg.seeds > 1:
+            title += f", training seed {self.cfg.seed} of {self.cfg.seeds}"
+        console.print(accuracy_table(results, title))
         console.print(efficiency_table(results, T))
         if answers:
             console.print(answers_table(answers))
@@ -296,6 +297,45 @@ class PrograspJob:
         for method, figures in (online or {}).items():
             self.tracker.log_metrics({f"online_{method}_{k}": v for k, v in online_metrics(figures).items()
                                       if k in ("discovery", "grasp_success")})  # fmt: skip
+        findings = self.findings()
+        findings.save(self.store, self.tracker)
+        self.findings_text = findings.text(width=200)  # its ids and arms need more than the default width
+
+    def outcomes(self, name: str) -> tuple[list[dict] | None, str]:
+        """(every seed's ``outcomes/[seed<k>/]<name>.json``, "") or (None, why not)."""
+        names = [f"outcomes/{self.prefix(k)}{name}.json" for k in range(self.cfg.seeds)]
+        per_seed = [self.store.read_json(n) for n in names]
+        absent = [n for n, o in zip(names, per_seed, strict=True) if o is None]
+        if absent:
+            return None, f"no {', '.join(absent)} in the run (written before the findings existed?)"
+        return per_seed, ""
+
+    def findings(self) -> FindingsReport:
+        """The findings of every seed's outcomes; a split, the online stage or the check that did not
+        run gives missing rows that say why."""
+        sizes, offline, reasons = self.cfg.sizes.as_splits(), {}, {}
+        for split in EVAL_SPLITS:
+            if sizes[split] == 0:
+                offline[split] = None
+                reasons[split] = f"sizes.{SIZE_KEYS[split]}=0: {split} not evaluated in this preset"
+            else:
+                offline[split], reasons[split] = self.outcomes(split)
+        online, reasons["online"] = None, "online.episodes=0: no online episodes in this preset"
+        if self.cfg.online.episodes > 0:
+            online, reasons["online"] = self.outcomes("online")
+        checks, reasons["check"] = None, "sizes.val=0: no gold val rounds to check"
+        if sizes["val"] > 0:
+            checks, reasons["check"] = self.outcomes("check")
+            if checks and not all(c["ids"] for c in checks):
+                checks, reasons["check"] = None, "val has no gold dialog rounds"
+        return prograsp_findings(offline, online, checks, reasons, seed=self.cfg.seed)
+
+    def summary(self) -> str:
+        """The stage summary, then the findings table: the last thing in the job's log."""
+        text = super().summary()
+        if self.findings_text:
+            print(self.findings_text, flush=True)
+        return text
 
 
 def _episodes_text(rows: list[dict]) -> str:

@@ -5,15 +5,19 @@ delta in the command layout of sim/world/arm.py: (dx, dy, dz in m; droll, dpitch
 The gripper element is 0 (close), 1 (open) or None (keep the gripper as it is) — every motion action
 keeps it, so a motion never opens or drops what the gripper holds.
 
-`supervision_from_delta` turns an Open X-Embodiment style 7-D action into a supervision id
-(the conversion CLIP-RT uses to pretrain with language supervision).
+Which vocabulary a run uses is configuration: :func:`load_vocabulary` reads an actions file (the
+shipped ``data/actions.yaml`` by default) and ``Vocabulary.records()`` is the plain data a policy
+checkpoint stores, from which ``Vocabulary.from_records`` rebuilds it. ``Vocabulary.nearest`` is the one
+delta -> action conversion, in either unit system, named by ``units``: the vocabulary's own (m, deg,
+gripper target) or Open X-Embodiment's (m, rad, gripper change), which is how CLIP-RT turns 7-D
+actions into language supervision for pretraining.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +29,10 @@ AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 POSITION_WEIGHT = 0.7854 / 0.1  # rad per m: 0.1 m weighs like 0.7854 rad (45 deg), Sec. 5.3.2
 POSITION_STEPS_M = (0.01, 0.05, 0.10, 0.20)  # m, the vocabulary's translation steps
 ROTATION_STEPS_DEG = (5.0, 15.0, 45.0, 90.0)  # deg, the vocabulary's rotation steps
-CLOSE_ID, OPEN_ID = 48, 49  # "close gripper", "open gripper" in the default vocabulary
+UNITS = {
+    "vocab": "dx, dy, dz m; droll, dpitch, dyaw deg, clockwise positive; gripper target 0 / 1 / None",
+    "oxe": "dx, dy, dz m; droll, dpitch, dyaw rad, right-handed; gripper change +1 / -1 / 0",
+}
 
 
 @dataclass(frozen=True)
@@ -58,16 +65,16 @@ class Action:
         return float(self.delta[AXES.index(axis)]) if axis else 0.0
 
 
-def _parse_entry(path: Path, index: int, entry: object) -> Action:
+def _parse_entry(path: Path | str, index: int, entry: object) -> Action:
     where = f"{path}: actions[{index}]"
-    if not isinstance(entry, dict) or set(entry) != {"id", "text", "delta"}:
+    if not isinstance(entry, Mapping) or set(entry) != {"id", "text", "delta"}:
         raise ValueError(f"{where}: expected a mapping with keys id, text, delta, got {entry!r}")
     aid, text, delta = entry["id"], entry["text"], entry["delta"]
-    if aid != index:
-        raise ValueError(f"{where}: id={aid!r}, expected {index} (ids count up from 0 in file order)")
+    if isinstance(aid, bool) or not isinstance(aid, int) or aid < 0:
+        raise ValueError(f"{where}: id={aid!r}, expected an integer >= 0")
     if not isinstance(text, str) or not text.strip():
         raise ValueError(f"{where}: text={text!r}, expected a non-empty string")
-    if not isinstance(delta, list) or len(delta) != 7:
+    if not isinstance(delta, (list, tuple)) or len(delta) != 7:
         raise ValueError(f"{where} ({text!r}): delta={delta!r}, expected a list of 7 numbers")
     for k, v in enumerate(delta[:6]):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -79,13 +86,16 @@ def _parse_entry(path: Path, index: int, entry: object) -> Action:
 
 
 class Vocabulary:
-    """An ordered set of language actions; `Vocabulary.default()` is the paper's 50."""
+    """An ordered set of language actions with unique ids; `Vocabulary.default()` is the paper's 50."""
 
     def __init__(self, actions: Sequence[Action], source: str = "<memory>"):
         self.actions = list(actions)
         self.source = source
         self.by_id = {a.id: a for a in self.actions}
         self.by_text = {a.text: a for a in self.actions}
+        if len(self.by_id) != len(self.actions):
+            ids = [a.id for a in self.actions]
+            raise ValueError(f"{source}: ids {sorted({i for i in ids if ids.count(i) > 1})} appear twice")
         if len(self.by_text) != len(self.actions):
             raise ValueError(f"{source}: two actions share a text")
         self._motion = [a for a in self.actions if not a.is_gripper]
@@ -104,9 +114,20 @@ class Vocabulary:
         return cls([_parse_entry(path, i, e) for i, e in enumerate(doc["actions"])], source=str(path))
 
     @classmethod
+    def from_records(cls, records: Sequence[Mapping], source: str = "<records>") -> Vocabulary:
+        """The vocabulary of :meth:`records` (e.g. stored in a policy checkpoint); errors name ``source``."""
+        if isinstance(records, (str, bytes)) or not isinstance(records, Sequence) or not records:
+            raise ValueError(f"{source}: expected a non-empty list of {{id, text, delta}} actions")
+        return cls([_parse_entry(source, i, e) for i, e in enumerate(records)], source=source)
+
+    @classmethod
     def default(cls) -> Vocabulary:
         """The 50 supervisions of Fig. 5.3 (sim/cliprt/data/actions.yaml)."""
-        return _default()
+        return load_vocabulary()
+
+    def records(self) -> list[dict]:
+        """The actions as plain data, ``[{"id", "text", "delta": [7 values]}, ...]`` in order."""
+        return [{"id": a.id, "text": a.text, "delta": list(a.delta)} for a in self.actions]
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -115,14 +136,27 @@ class Vocabulary:
         try:
             return self.by_id[action_id]
         except KeyError:
-            raise KeyError(
-                f"{self.source}: no action id {action_id!r}; known ids 0..{len(self) - 1}"
-            ) from None
+            raise KeyError(f"{self.source}: no action id {action_id!r}; known ids {self.ids}") from None
 
     @property
     def texts(self) -> list[str]:
-        """The action texts in id order."""
+        """The action texts in vocabulary order."""
         return [a.text for a in self.actions]
+
+    @property
+    def ids(self) -> list[int]:
+        """The action ids in vocabulary order (the order of :attr:`texts`)."""
+        return [a.id for a in self.actions]
+
+    @property
+    def close_id(self) -> int:
+        """The id of the action that closes the gripper (gripper target 0)."""
+        return self.find("gripper", 0.0).id
+
+    @property
+    def open_id(self) -> int:
+        """The id of the action that opens the gripper (gripper target 1)."""
+        return self.find("gripper", 1.0).id
 
     def find(self, axis: str, amount: float) -> Action:
         """The single-axis action moving `axis` by exactly `amount` (m or deg, signed)."""
@@ -131,18 +165,36 @@ class Vocabulary:
                 return a
         raise KeyError(f"{self.source}: no action moves {axis} by {amount}")
 
-    def nearest(self, delta: Sequence[float | None]) -> Action:
-        """The action whose delta is closest to `delta` (vocabulary layout: m, deg, gripper or None).
+    def nearest(
+        self, delta: Sequence[float | None], units: str = "vocab", allow_none: bool = False
+    ) -> Action | None:
+        """The action whose delta is closest to the 7-element ``delta``, given in ``units``:
 
-        A set gripper element picks the nearest gripper action; otherwise distances compare the
-        six motion elements with positions scaled so that 0.1 m weighs like 45 deg."""
+        - ``"vocab"``: the vocabulary's layout (dx, dy, dz m; droll, dpitch, dyaw deg, clockwise
+          positive; gripper target 0 close / 1 open / None keep);
+        - ``"oxe"``: an Open X-Embodiment 7-D action (see :func:`oxe_to_vocab`: m; rad, right-handed;
+          gripper change), converted to the vocabulary's layout first.
+
+        A set gripper element picks the nearest gripper action; otherwise distances compare the six
+        motion elements with positions scaled so that 0.1 m weighs like 45 deg (0.7854 rad, Sec.
+        5.3.2). ``allow_none``: None when standing still is nearer than every motion action, i.e. a
+        motion below half the smallest step has no supervision (how executed steps are labelled).
+        """
+        if units not in UNITS:
+            raise ValueError(f"nearest: units={units!r}, expected one of {list(UNITS)}")
+        if units == "oxe":
+            delta = oxe_to_vocab(delta)
         if len(delta) != 7:
             raise ValueError(f"nearest: expected a 7-element delta, got {len(delta)}: {delta!r}")
         if delta[6] is not None:
             grippers = [a for a in self.actions if a.is_gripper]
             return min(grippers, key=lambda a: abs(a.delta[6] - float(delta[6])))
-        dist = np.linalg.norm(self._motion_scaled - _scaled(delta), axis=1)
-        return self._motion[int(np.argmin(dist))]
+        scaled = _scaled(delta)
+        dist = np.linalg.norm(self._motion_scaled - scaled, axis=1)
+        best = int(np.argmin(dist))
+        if allow_none and np.linalg.norm(scaled) < dist[best]:
+            return None
+        return self._motion[best]
 
 
 def _scaled(delta: Sequence[float | None]) -> np.ndarray:
@@ -151,36 +203,29 @@ def _scaled(delta: Sequence[float | None]) -> np.ndarray:
     return np.concatenate([d[:3] * POSITION_WEIGHT, np.radians(d[3:6])])
 
 
-@functools.cache
-def _default() -> Vocabulary:
-    return Vocabulary.from_yaml(DEFAULT_YAML)
-
-
-def supervision_from_delta(delta: Sequence[float]) -> int | None:
-    """The supervision id (0-49, Fig. 5.3 order) of an Open X-Embodiment style 7-D action, or None.
+def oxe_to_vocab(delta: Sequence[float]) -> tuple[float, float, float, float, float, float, float | None]:
+    """An Open X-Embodiment style 7-D action in the vocabulary's layout.
 
     delta: (dx, dy, dz in m; droll, dpitch, dyaw in rad, right-handed about the world x, y, z axes;
-    gripper change: +1 opened, -1 closed, 0 none). A gripper change (|g| >= 0.5) takes precedence.
-    Otherwise the dominant entry is the largest of |dx|, |dy|, |dz| scaled by 0.7854 rad / 0.1 m and
-    |droll|, |dpitch|, |dyaw|; its magnitude is binned to the nearest step (1/5/10/20 cm or
-    5/15/45/90 deg). Below half the smallest step (0.5 cm, 2.5 deg) there is no supervision: None.
-    Signs follow the vocabulary (clockwise positive): roll and pitch keep their sign; a right-handed
-    (counterclockwise seen from above) yaw is a counterclockwise yaw, i.e. a negative vocabulary yaw.
+    gripper change: +1 opened, -1 closed, 0 none). Returns (dx, dy, dz m; droll, dpitch, dyaw deg,
+    clockwise positive; gripper target 1 open / 0 close when |change| >= 0.5, else None). Signs follow
+    the vocabulary: roll and pitch keep theirs; a right-handed (counterclockwise seen from above) yaw
+    is a counterclockwise yaw, i.e. a negative vocabulary yaw. ValueError unless 7 finite numbers.
     """
     d = np.asarray(delta, dtype=float)
     if d.shape != (7,) or not np.all(np.isfinite(d)):
-        raise ValueError(f"supervision_from_delta: expected 7 finite numbers, got {list(delta)!r}")
-    if d[6] >= 0.5:
-        return OPEN_ID
-    if d[6] <= -0.5:
-        return CLOSE_ID
-    scaled = np.concatenate([d[:3] * POSITION_WEIGHT, d[3:6]])
-    k = int(np.argmax(np.abs(scaled)))
-    if k < 3:
-        value, steps = d[k], POSITION_STEPS_M
-    else:
-        value, steps = math.degrees(d[k]) * (-1.0 if k == 5 else 1.0), ROTATION_STEPS_DEG
-    if abs(value) < steps[0] / 2:
-        return None
-    step = min(steps, key=lambda s: abs(abs(value) - s))
-    return Vocabulary.default().find(AXES[k], math.copysign(step, value)).id
+        raise ValueError(f"oxe_to_vocab: expected 7 finite numbers, got {list(delta)!r}")
+    gripper = 1.0 if d[6] >= 0.5 else 0.0 if d[6] <= -0.5 else None
+    roll, pitch, yaw = (math.degrees(v) for v in d[3:6])
+    return (float(d[0]), float(d[1]), float(d[2]), roll, pitch, -yaw, gripper)
+
+
+@functools.cache
+def _load(path: str) -> Vocabulary:
+    return Vocabulary.from_yaml(path)
+
+
+def load_vocabulary(path: str | Path = "") -> Vocabulary:
+    """The action vocabulary of the actions file ``path`` (the layout of ``data/actions.yaml``); ""
+    means the shipped one, the 50 actions of Fig. 5.3. Read once per file; errors name the file."""
+    return _load(str(Path(path).expanduser().resolve()) if str(path) else str(DEFAULT_YAML))

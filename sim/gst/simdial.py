@@ -296,6 +296,15 @@ def dense_annotation(image_id: int, round_index: int, truth: Fact, facts: list[F
     return DenseAnnotation(image_id, round_index + 1, [relevance(truth, f) for f in facts])
 
 
+def dense_annotations(image_id: int, truths: list[Fact], facts: list[list[Fact]]) -> list[DenseAnnotation]:
+    """Dense relevance on every round of a dialog (``make_dialog``'s truths and option facts): SimDial
+    knows each round's truth, so no round goes unannotated (VisDial annotates one per dialog)."""
+    return [
+        dense_annotation(image_id, t, truth, f)
+        for t, (truth, f) in enumerate(zip(truths, facts, strict=True))
+    ]
+
+
 def judge(truth: Fact, answer: str) -> bool:
     """Whether a free-form ``answer`` states ``truth`` (for judging generated answers against the scene)."""
     words = answer.lower().replace(",", " ").replace(".", " ").split()

@@ -74,7 +74,9 @@ def test_checkpoint_round_trips_with_its_config(tiny, tmp_path):
         encode_images(loaded, images)["global"], encode_images(model, images)["global"], atol=1e-6
     )
     payload = torch.load(path, weights_only=True)  # self-describing and safe to load
-    assert payload["model_cfg"]["vision_cfg"]["patch_size"] == 16 and payload["meta"] == {"steps": 3}
+    assert payload["kind"] == "clip" and payload["configs"]["clip"]["name"] == "ela-tiny"
+    assert payload["configs"]["open_clip"]["vision_cfg"]["patch_size"] == 16
+    assert payload["extra"] == {"steps": 3}
 
 
 def test_local_pretrained_file_loads_through_create_clip(tiny, tmp_path):

@@ -1,4 +1,4 @@
-"""The BC baseline: CLIP-RT's context encoder with a classifier head over the action ids."""
+"""The BC baseline: CLIP-RT's context encoder with a classifier head over a vocabulary's action ids."""
 
 from __future__ import annotations
 
@@ -7,6 +7,13 @@ import pytest
 import torch
 
 from ela.models.cliprt.bc import BCConfig, BCPolicy, BCTrainConfig, load_bc, save_bc, train_bc
+
+# the head's classes: ids that are not positions, as any vocabulary may have them
+ACTIONS = [
+    {"id": 7, "text": "move arm left", "delta": [0.0, 0.05, 0.0, 0.0, 0.0, 0.0, None]},
+    {"id": 3, "text": "move arm right", "delta": [0.0, -0.05, 0.0, 0.0, 0.0, 0.0, None]},
+    {"id": 11, "text": "open gripper", "delta": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]},
+]
 
 
 def _samples(n: int = 32) -> list[dict]:
@@ -23,7 +30,8 @@ def _samples(n: int = 32) -> list[dict]:
 def test_bc_learns_ids_from_images_and_round_trips(tmp_path):
     samples = _samples()
     cfg = BCTrainConfig(epochs=4, batch_size=16, lr=1e-3, weight_decay=0.0, threads=2)
-    model, history = train_bc(samples, BCConfig(), cfg, load=lambda x: x)
+    model, history = train_bc(samples, BCConfig(), cfg, load=lambda x: x, actions=ACTIONS)
+    assert model.head.out_features == 3 and model.ids == [7, 3, 11]
     assert [h["epoch"] for h in history] == list(range(1, 5))
     assert history[-1]["loss"] < history[0]["loss"]
     policy = BCPolicy(model)
@@ -32,10 +40,13 @@ def test_bc_learns_ids_from_images_and_round_trips(tmp_path):
     assert chosen == [3, 7, 3, 7, 3, 7, 3, 7]
     path = save_bc(model, tmp_path / "bc.pt")
     again = load_bc(path)
+    assert again.actions == ACTIONS  # the head's vocabulary travels with it
     images = np.stack([s["image"] for s in samples[:4]])
     with torch.no_grad():
         assert torch.allclose(model.logits(images, ["x"] * 4), again.logits(images, ["x"] * 4), atol=1e-5)
     with pytest.raises(ValueError, match="fewer than BCTrainConfig.batch_size=16"):
-        train_bc(samples[:5], BCConfig(), cfg, load=lambda x: x)
+        train_bc(samples[:5], BCConfig(), cfg, load=lambda x: x, actions=ACTIONS)
+    with pytest.raises(ValueError, match=r"action ids \[7\] are not in the BC head's vocabulary"):
+        train_bc(samples, BCConfig(), cfg, load=lambda x: x, actions=ACTIONS[1:])
     with pytest.raises(FileNotFoundError, match="nope.pt"):
         load_bc(tmp_path / "nope.pt")

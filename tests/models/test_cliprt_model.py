@@ -25,6 +25,7 @@ from ela.models.cliprt.model import (
 from ela.platform.config import load_config, preset_path
 
 SIZE = 32  # image side, pixels (the tiny ViT's 16-px patches: 2x2)
+ACTIONS = [{"id": i, "text": t, "delta": [0.0] * 6 + [None]} for i, t in enumerate(["move arm left", "go"])]
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -114,12 +115,13 @@ def test_opaque_action_text_encodes_ids_not_language():
 
 
 def test_checkpoint_holds_weights_and_both_configs(model: CLIPRT, tmp_path: Path):
-    path = save_cliprt(model, tmp_path / "ckpt" / "cliprt.pt", meta={"epoch": 3})
+    path = save_cliprt(model, tmp_path / "ckpt" / "cliprt.pt", ACTIONS, meta={"epoch": 3})
     payload = torch.load(path, map_location="cpu", weights_only=True)
-    assert payload["cliprt_config"]["clip"]["name"] == "ela-tiny"
-    assert payload["cliprt_config"]["clip"]["image_size"] == SIZE
-    assert payload["cliprt_config"]["action_text"] == "language"
-    assert payload["meta"]["epoch"] == 3
+    assert payload["kind"] == "cliprt" and payload["vocabulary"] == ACTIONS
+    assert payload["configs"]["cliprt"]["clip"]["name"] == "ela-tiny"
+    assert payload["configs"]["cliprt"]["clip"]["image_size"] == SIZE
+    assert payload["configs"]["cliprt"]["action_text"] == "language"
+    assert payload["extra"]["epoch"] == 3
     loaded = load_cliprt(path)
     assert state_hash(loaded) == state_hash(model)
     with torch.no_grad():
@@ -127,7 +129,7 @@ def test_checkpoint_holds_weights_and_both_configs(model: CLIPRT, tmp_path: Path
             loaded.encode_context(_images(2), ["x", "y"]), model.encode_context(_images(2), ["x", "y"])
         )
     backbone = save_checkpoint(model.clip, model.cfg.clip, tmp_path / "clip.pt")
-    with pytest.raises(ValueError, match="format 'ela-clip/1', expected 'ela-cliprt/1'"):
+    with pytest.raises(ValueError, match="holds a 'clip' model, expected 'cliprt'"):
         read_cliprt(backbone)
 
 

@@ -106,7 +106,7 @@ def test_ngram_blocking_never_repeats_a_banned_4gram():
 def test_checkpoint_round_trip(tmp_path):
     tok = _tokenizer()
     model = _model(tok).eval()
-    torch.save(model.checkpoint(tok, role="teacher"), tmp_path / "m.pt")
+    model.save(tmp_path / "m.pt", tok, role="teacher")
     back, tok2, ckpt = DialogModel.from_checkpoint(tmp_path / "m.pt")
     assert tok2.vocab == tok.vocab and ckpt["role"] == "teacher"
     regions, context, target = _batch(tok, [1])

@@ -198,14 +198,16 @@ def test_a_scorer_built_for_the_utterance_match_needs_it() -> None:
 def test_grounding_checkpoint_round_trips(tmp_path) -> None:
     tok = WordTokenizer.build(["red can"])
     model = GroundingScorer(GroundingConfig(8, len(tok), hidden=16)).eval()
-    torch.save(model.checkpoint(tok), tmp_path / "vg.pt")
+    model.save(tmp_path / "vg.pt", tok)
     loaded, tok2, _ = GroundingScorer.from_checkpoint(tmp_path / "vg.pt")
     x = (torch.randn(1, 3, 8), torch.randn(1, 3, GEOMETRY), torch.randn(1, 3, COLOUR), torch.randn(1, 8),
          pad([[6, 7]]), pad([[0, 0]]))  # fmt: skip
     assert torch.allclose(model(*x), loaded(*x)) and tok2.vocab == tok.vocab
     torch.save({"state_dict": {}}, tmp_path / "bad.pt")
-    with pytest.raises(ValueError, match="missing 'config'"):
+    with pytest.raises(ValueError, match=r"bad\.pt' is not an ela checkpoint"):
         GroundingScorer.from_checkpoint(tmp_path / "bad.pt")
+    with pytest.raises(ValueError, match=r"vg\.pt' holds a 'grounding' model, expected 'dialog'"):
+        DialogModel.from_checkpoint(tmp_path / "vg.pt")
 
 
 def test_answer_likelihood_is_the_summed_token_log_likelihood_per_candidate() -> None:

@@ -14,12 +14,15 @@ from ela.models.stats import (
     bootstrap_ci,
     compare,
     compare_seeds,
+    compare_unpaired,
     hierarchical_bootstrap,
     mcnemar_exact,
     mean_of_seeds,
     paired_bootstrap,
     paired_permutation_test,
     sign_test,
+    unpaired_bootstrap,
+    unpaired_permutation_test,
     verdict,
 )
 
@@ -30,6 +33,10 @@ ENDS_ATOL = 0.03
 
 def mean_diff(x, y, axis=-1):
     return np.mean(x - y, axis=axis)
+
+
+def diff_of_means(x, y, axis=-1):
+    return np.mean(x, axis=axis) - np.mean(y, axis=axis)
 
 
 @pytest.fixture
@@ -198,6 +205,40 @@ def test_compare_seeds_pools_the_seeds():
     assert finding.p_value == 2 / 10_001  # no replicate reaches 0: the smallest bootstrap p
     noise = compare_seeds([x + gen.normal(0, 0.05, 60) for x in b], b, -1)
     assert noise.verdict == "inconclusive" and noise.p_value > 0.05
+
+
+def test_unpaired_bootstrap_matches_scipy():
+    gen = np.random.default_rng(21)
+    a, b = (gen.random(120) < 0.6) * 1.0, (gen.random(70) < 0.4) * 1.0  # two proportions, two sizes
+    ref = stats.bootstrap((a, b), diff_of_means, method="percentile", n_resamples=10_000, vectorized=True,
+                          rng=np.random.default_rng(0))  # fmt: skip
+    point, low, high = unpaired_bootstrap(a, b, seed=0)
+    assert point == pytest.approx(a.mean() - b.mean())
+    # the interval is about 0.29 wide, its ends' Monte Carlo spread about 0.004
+    assert (low, high) == pytest.approx(tuple(ref.confidence_interval), abs=0.015)
+    assert unpaired_bootstrap(a, b, seed=0) == unpaired_bootstrap(a, b, seed=0)
+    assert unpaired_bootstrap([1.0, 1.0], [0.0]) == Interval(1.0, 1.0, 1.0)
+
+
+def test_unpaired_permutation_test_matches_scipy():
+    gen = np.random.default_rng(10)
+    a, b = gen.normal(0.4, 1.0, size=60), gen.normal(0.0, 1.0, size=45)
+    result = unpaired_permutation_test(a, b, n_resamples=20_000, seed=0)
+    ref = stats.permutation_test((a, b), diff_of_means, permutation_type="independent", n_resamples=20_000,
+                                 vectorized=True, rng=np.random.default_rng(0)).pvalue  # fmt: skip
+    assert 0.02 < ref < 0.5 and not result.exact
+    assert result.effect == pytest.approx(a.mean() - b.mean())
+    assert result.p_value == pytest.approx(ref, abs=0.015)
+    assert unpaired_permutation_test([1.0, 2.0], [1.0, 2.0], n_resamples=99).p_value == 1.0
+
+
+def test_compare_unpaired_gives_the_verdict_the_data_supports():
+    kept, dropped = np.r_[np.ones(80), np.zeros(20)], np.r_[np.ones(30), np.zeros(50)]
+    finding = compare_unpaired(kept, dropped, +1)
+    assert finding.verdict == "reproduced" and finding.n == 180 and finding.p_value < 0.01
+    assert finding.effect == pytest.approx(0.8 - 30 / 80)
+    assert compare_unpaired(dropped, kept, +1).verdict == "contradicted"
+    assert compare_unpaired(kept, kept[::-1], +1).verdict == "inconclusive"
 
 
 def test_finding_to_dict_is_json_ready():

@@ -1,5 +1,6 @@
 """Plumbing for the end-to-end job tests: run the CLI and the drivers in subprocesses with their own
-ELA_HOME, submit a driver to the cluster that `ela cluster up` started, and kill a driver mid-job."""
+ELA_HOME, submit drivers to one cluster that `ela cluster up` started for the session (the
+``job_cluster`` fixture of conftest.py), and kill a driver mid-job."""
 
 from __future__ import annotations
 
@@ -17,10 +18,12 @@ REPO = Path(__file__).resolve().parents[2]
 ELA = str(BIN / "ela")
 
 
-def job_env(home: Path, tmp_path: Path) -> dict[str, str]:
-    """This process's environment with ELA_HOME at ``home``, the Ray token file under ``tmp_path``, the
-    venv's bin first on PATH and EGL rendering; no Ray address, tracking URI or token is inherited."""
-    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(tmp_path / "ray_token")}
+def job_env(home: Path, tmp_path: Path, token: Path | None = None) -> dict[str, str]:
+    """This process's environment with ELA_HOME at ``home``, the Ray token file at ``token`` (default
+    ``tmp_path/ray_token``), the venv's bin first on PATH and EGL rendering; no Ray address, tracking URI
+    or token is inherited."""
+    token = token or tmp_path / "ray_token"
+    env = {**os.environ, "ELA_HOME": str(home), "RAY_AUTH_TOKEN_PATH": str(token)}
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
     env["MUJOCO_GL"] = "egl"
     for key in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "RAY_AUTH_TOKEN"):
@@ -36,21 +39,37 @@ def run_ok(cmd: list[str], env: dict[str, str], timeout: float) -> str:
     return out
 
 
-def submit_to_cluster(driver: list[str], env: dict[str, str], timeout: float) -> str:
-    """`ela cluster up` (2 CPUs, free ports), `ray job submit` of ``python *driver`` with the repo as
-    working dir and the cluster's runtime env, then `ela cluster down` whatever happened.
+class JobCluster:
+    """One `ela cluster up` (2 CPUs, free ports) that the job tests of a session share: starting a cluster
+    costs tens of seconds of both cores. Each job is submitted with its own ELA_HOME in its runtime env,
+    so its runs, shards and MLflow store land in that test's home, as a user's would in theirs."""
 
-    Each command gets ``timeout`` seconds. Returns the job's log.
-    """
-    run_ok([ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"], env, timeout)
-    try:
-        address = run_ok([ELA, "cluster", "address"], env, timeout).strip()
-        runtime_env = run_ok([ELA, "cluster", "runtime-env"], env, timeout).strip()
+    def __init__(self, root: Path):
+        self.root, self.token = root, root / "ray_token"
+        self.env = job_env(root / "home", root, token=self.token)  # the cluster's own ELA_HOME
+
+    def up(self, timeout: float = 300) -> None:
+        run_ok(
+            [ELA, "cluster", "up", "--num-cpus", "2", "--port", "0", "--dashboard-port", "0"],
+            self.env,
+            timeout,
+        )
+
+    def down(self, timeout: float = 300) -> None:
+        run_ok([ELA, "cluster", "down"], self.env, timeout)
+
+    def env_for(self, home: Path) -> dict[str, str]:
+        """The environment of a submitter whose ELA_HOME is ``home`` (and who holds the cluster's token)."""
+        return job_env(home, self.root, token=self.token)
+
+    def submit(self, driver: list[str], home: Path, timeout: float) -> str:
+        """`ray job submit` of ``python *driver`` with the repo as working dir and the runtime env of a
+        submitter at ``home``; asserts the job succeeded within ``timeout`` seconds and returns its log."""
+        address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
+        runtime_env = run_ok([ELA, "cluster", "runtime-env"], self.env_for(home), 60).strip()
         submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
                   "--runtime-env-json", runtime_env, "--", "python", *driver]  # fmt: skip
-        return run_ok(submit, env, timeout)
-    finally:
-        run_ok([ELA, "cluster", "down"], env, timeout)
+        return run_ok(submit, self.env_for(home), timeout)
 
 
 def kill_after_stage(

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from jobs import job_env, submit_to_cluster
 from mlflow.tracking import MlflowClient
 
 from ela.models.cliprt.model import read_cliprt
 from ela.orchestration.cliprt.report import success_chart, summary_table, task_order
 from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
 from ela.platform.store import RunStore
+from ela.sim.cliprt.actions import Vocabulary
 from ela.workers.cliprt.pretrain_data import COMMON_TASKS, read_sample_shards
 
 
@@ -67,12 +67,10 @@ def test_an_index_pointing_at_missing_episodes_names_them(ela_home, tmp_path, ra
 
 @pytest.mark.slow
 @pytest.mark.timeout(1500)  # the study, then its resubmission: 470 s on a slow 2-core machine
-def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
+def test_smoke_study_through_ray_job_submit(tmp_path: Path, job_cluster) -> None:
     home = tmp_path / "home"
-    env = job_env(home, tmp_path)
-    log = submit_to_cluster(
-        ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false"], env, timeout=900
-    )
+    driver = ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false"]
+    log = job_cluster.submit(driver, home, 900)
     assert "success per task" in log and "CLIP-RT-Passive" in log
     client = MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db")
     runs = client.search_runs([client.get_experiment_by_name("cliprt").experiment_id], max_results=100)
@@ -113,15 +111,16 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path) -> None:
     for name, stage, text in [("cliprt", "pretrain", "language"), ("cliprt_passive", "pretrain", "language"),
                               ("cliprt_action", "pretrain_action", "opaque")]:  # fmt: skip
         assert state[name]["from"] == state[stage]["checkpoint"]
-        finetuned = read_cliprt(state[name]["checkpoint"])
-        assert finetuned["meta"]["learner"]["init_checkpoint"] == state[stage]["checkpoint"]
-        assert finetuned["cliprt_config"]["action_text"] == read_cliprt(state[stage]["checkpoint"])[
-            "cliprt_config"]["action_text"] == text  # fmt: skip
+        finetuned, pretrained = (
+            read_cliprt(state[name]["checkpoint"]),
+            read_cliprt(state[stage]["checkpoint"]),
+        )
+        assert finetuned.extra["learner"]["init_checkpoint"] == state[stage]["checkpoint"]
+        assert finetuned.config("cliprt")["action_text"] == pretrained.config("cliprt")["action_text"] == text
+        assert finetuned.vocabulary == pretrained.vocabulary == Vocabulary.default().records()
     # Submitted again with resume=<run id>, the study finds every stage done: it skips them all and
     # leaves the state, the runs and the checkpoints as they were.
-    log = submit_to_cluster(
-        ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false", f"resume={parent}"], env, 900
-    )
+    log = job_cluster.submit([*driver, f"resume={parent}"], home, 900)
     for stage in ("collect", "std", "pretrain_data", "pretrain", "pretrain_action", *VARIANTS):
         assert f"{stage}: done earlier, skipped" in log
     assert store.read_json("state.json") == state

@@ -1,5 +1,5 @@
-"""The GST job end to end on the smoke preset: through `ray job submit` on the cluster that
-`ela cluster up` started, and an interrupted job resumed in the same MLflow run."""
+"""The GST job end to end on the smoke preset: a driver killed mid-job, then resumed in the same MLflow
+run through `ray job submit` on the cluster that `ela cluster up` started."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import json
 from pathlib import Path
 
 import pytest
-from jobs import BIN, job_env, kill_after_stage, run_ok, submit_to_cluster
+from jobs import BIN, kill_after_stage
 from mlflow.tracking import MlflowClient
 
+from ela.orchestration.gst.findings import CLAIMS
 from ela.platform.store import RunStore
 
 
@@ -20,20 +21,32 @@ def _runs(home: Path) -> dict:
 
 
 @pytest.mark.slow
-def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
+def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Path, job_cluster) -> None:
+    """The driver is SIGKILLed (with its in-process Ray) once the teacher is trained; the same run is then
+    resumed through `ray job submit` on the cluster: the finished stages are skipped and the rest finish
+    in the same MLflow run, with every stage, shard and artifact of a whole job."""
     home = tmp_path / "home"
-    env = job_env(home, tmp_path)
-    log = submit_to_cluster(
-        ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false"], env, timeout=600
-    )
+    env = job_cluster.env_for(home)
+    cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
+    state_file = kill_after_stage(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
+    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
+    run_id = state_file.parent.name
+    before = json.loads(state_file.read_text())
+    assert "teacher" in before and "iter1/evaluate" not in before
+
+    driver = ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false", f"resume={run_id}"]
+    log = job_cluster.submit(driver, home, timeout=600)
+    assert "teacher: done earlier, skipped" in log and "scenes: done earlier, skipped" in log
     assert "student-iter1" in log and "NDCG" in log
+    after = json.loads(state_file.read_text())
+    assert "iter1/evaluate" in after and after["teacher"] == before["teacher"]
     client, runs = _runs(home)
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
-    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
     parent = parents[0]
-    children = {
-        r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id
-    }
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == run_id]
+    assert [r.info.run_name for r in children].count("teacher") == 1  # the finished stage was not run again
+    children = {r.info.run_name: r for r in children}
     assert {"scenes", "clip", "regions", "gold", "teacher", "questioner", "iir", "iter1"} <= set(children)
     it = children["iter1"]
     assert {"ndcg", "mrr", "r_at_1", "r_at_5", "r_at_10", "mean"} <= set(it.data.metrics)
@@ -55,28 +68,21 @@ def test_smoke_job_through_ray_job_submit(tmp_path: Path) -> None:
     assert kept == sum(r["ppl"] < 50.0 for d in silver for r in d["rounds"])
     assert (Path(store.root) / "checkpoints" / "student-iter1.pt").exists()
     artifacts = {a.path for a in client.list_artifacts(parent.info.run_id, "report")}
-    assert {"report/table.txt", "report/metrics.png"} <= artifacts
-
-
-@pytest.mark.slow
-def test_an_interrupted_job_resumes_in_the_same_run(tmp_path: Path) -> None:
-    home = tmp_path / "home"
-    env = job_env(home, tmp_path)
-    cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
-    state_file = kill_after_stage(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
-    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
-    run_id = state_file.parent.name
-    before = json.loads(state_file.read_text())
-    assert "teacher" in before and "iter1/evaluate" not in before
-
-    log = run_ok([*cmd, f"resume={run_id}"], env, timeout=600)
-    assert "teacher: done earlier, skipped" in log and "scenes: done earlier, skipped" in log
-    after = json.loads(state_file.read_text())
-    assert "iter1/evaluate" in after and after["teacher"] == before["teacher"]
-    client, runs = _runs(home)
-    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
-    assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
-    teachers = [
-        r for r in runs if r.info.run_name == "teacher" and r.data.tags.get("mlflow.parentRunId") == run_id
-    ]
-    assert len(teachers) == 1  # the finished stage was not run again
+    reports = {"report/table.txt", "report/metrics.png", "report/findings.json", "report/findings.md"}
+    assert reports <= artifacts
+    # the findings: a row for every claim of chapter 3 (missing ones say why), every model's baseline margins
+    findings = json.loads((Path(store.root) / "report" / "findings.json").read_text())
+    rows = {r["id"]: r for r in findings["rows"]}
+    assert set(CLAIMS) <= set(rows)
+    assert all(r["verdict"] != "missing" or r["reason"] for r in rows.values())
+    for id in ("t3.2/ndcg", "t3.2/mrr", "fig3.3/fgsm", "baseline/teacher/prior/ndcg"):
+        assert rows[id]["verdict"] != "missing" and rows[id]["low"] <= rows[id]["high"]
+    # dense relevance on every val round: 8 dialogs x 10 rounds paired; the attacks on one round a dialog
+    assert rows["t3.2/ndcg"]["n"] == 80 and rows["fig3.3/fgsm"]["n"] == 8
+    assert rows["t3.2/no-ppl"]["verdict"] == "missing" and "findings.no_ppl" in rows["t3.2/no-ppl"]["reason"]
+    assert (Path(store.root) / "report" / "units.json").exists()
+    assert "offline check: teacher - answer prior NDCG" in log
+    # the job's log ends with the findings table: after its title, only the table and Ray's job footer
+    tail = log[log.rindex("findings: gst") :]
+    assert all(id in tail for id in CLAIMS)
+    assert not any(line.startswith("[gst]") for line in tail.splitlines())

@@ -18,7 +18,7 @@ from pathlib import Path
 import fsspec
 import pytest
 
-from ela.platform.store import RunStore, StoreError, check_run_id, list_runs, new_run_id
+from ela.platform.store import RunStore, StoreError, atomic_file, check_run_id, list_runs, new_run_id
 
 STAGE = "silver/iter2"
 
@@ -172,6 +172,21 @@ SLOW_WRITER = textwrap.dedent(
     RunStore(sys.argv[1]).write_shard(sys.argv[2], int(sys.argv[3]), chunks())
     """
 )
+
+
+def test_atomic_file_replaces_whole_or_not_at_all(tmp_path):
+    """The one writer of shards and checkpoints: the new bytes appear whole; an error in the block
+    leaves the earlier file and no temporary one."""
+    path = tmp_path / "deep" / "model.pt"
+    with atomic_file(path) as f:
+        f.write(b"first")
+    with pytest.raises(RuntimeError, match="crash"), atomic_file(str(path)) as f:
+        f.write(b"half of the sec")
+        raise RuntimeError("crash")
+    assert path.read_bytes() == b"first" and sorted(p.name for p in path.parent.iterdir()) == ["model.pt"]
+    with atomic_file(f"file://{path}") as f:  # any fsspec URL
+        f.write(b"second")
+    assert path.read_bytes() == b"second" and sorted(p.name for p in path.parent.iterdir()) == ["model.pt"]
 
 
 def test_writer_killed_mid_shard_leaves_no_visible_shard(home):

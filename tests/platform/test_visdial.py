@@ -9,6 +9,7 @@ from ela.platform.visdial import (
     Round,
     VisDialFormatError,
     read_dense,
+    read_dense_rounds,
     read_dialogs,
     write_dense,
     write_dialogs,
@@ -82,6 +83,16 @@ def test_dense_round_trip_and_train_sample_key(tmp_path):
         json.dumps([{"image_id": 9, "round_id": 1, "relevance": relevance}])
     )
     assert read_dense(tmp_path / "train_dense.json")[9].relevance[10] == 0.5
+
+
+def test_dense_on_every_round_reads_by_image_and_round(tmp_path):
+    rounds = [DenseAnnotation(4, r, [float(r == k) for k in range(NUM_OPTIONS)]) for r in (1, 2, 3)]
+    path = write_dense(tmp_path / "dense.json", [*rounds, DenseAnnotation(5, 1, rounds[0].relevance)])
+    dense = read_dense_rounds(path)
+    assert sorted(dense) == [(4, 1), (4, 2), (4, 3), (5, 1)] and dense[4, 2] == rounds[1]
+    write_dense(path, [rounds[0], rounds[0]])
+    with pytest.raises(VisDialFormatError, match="annotation 1 .*round_id 1 is annotated twice"):
+        read_dense_rounds(path)
 
 
 def test_dense_errors(tmp_path):

@@ -1,15 +1,22 @@
-"""The language action vocabulary (Fig. 5.3) and the 7-D delta -> supervision conversion (Sec. 5.3.2)."""
+"""The language action vocabulary (Fig. 5.3), chosen by file and kept as records, and the one delta ->
+action conversion in both unit systems (the 7-D -> supervision conversion of Sec. 5.3.2)."""
 
 import math
 
 import pytest
 
-from ela.sim.cliprt.actions import Action, Vocabulary, supervision_from_delta
+from ela.sim.cliprt.actions import DEFAULT_YAML, Action, Vocabulary, load_vocabulary, oxe_to_vocab
 
 
 @pytest.fixture(scope="module")
 def vocab():
     return Vocabulary.default()
+
+
+def supervision_from_delta(delta) -> int | None:
+    """The supervision id of an Open X-Embodiment 7-D action (m, rad, gripper change), or None."""
+    action = Vocabulary.default().nearest(delta, units="oxe", allow_none=True)
+    return None if action is None else action.id
 
 
 def test_fifty_entries_in_figure_order(vocab):
@@ -102,6 +109,47 @@ def test_supervision_rejects_bad_input():
         supervision_from_delta((0.1, 0, 0))
     with pytest.raises(ValueError, match="7 finite"):
         supervision_from_delta((math.nan, 0, 0, 0, 0, 0, 0))
+    with pytest.raises(ValueError, match=r"units='radians'.*'vocab', 'oxe'"):
+        Vocabulary.default().nearest((0.1, 0, 0, 0, 0, 0, None), units="radians")
+
+
+def test_one_conversion_in_both_units_gives_the_same_action(vocab):
+    """A 15 deg clockwise yaw and a 5 cm move left, in the vocabulary's units and in OXE's."""
+    yaw = vocab.by_text["yaw arm 15 degrees clockwise"]
+    assert vocab.nearest((0, 0, 0, 0, 0, 14.0, None), units="vocab") == yaw
+    assert vocab.nearest((0, 0, 0, 0, 0, math.radians(-14.0), 0), units="oxe") == yaw  # right-handed
+    assert oxe_to_vocab((0, 0.05, 0, 0, 0, math.radians(-14.0), 1)) == pytest.approx(
+        (0, 0.05, 0, 0, 0, 14, 1)
+    )
+    assert vocab.nearest((0.001, 0, 0, 0, 0, 0, None)).text == "move arm forward by 1cm"  # always an action
+    assert vocab.nearest((0.001, 0, 0, 0, 0, 0, None), allow_none=True) is None  # still is nearer
+
+
+def test_gripper_ids_and_count_come_from_the_vocabulary(vocab, tmp_path):
+    assert (vocab.close_id, vocab.open_id, len(vocab)) == (48, 49, 50)
+    path = tmp_path / "small.yaml"
+    path.write_text(
+        "actions:\n"
+        '  - {id: 7, text: "let go", delta: [0, 0, 0, 0, 0, 0, 1]}\n'
+        '  - {id: 3, text: "nudge left", delta: [0, 0.02, 0, 0, 0, 0, null]}\n'
+        '  - {id: 20, text: "grab", delta: [0, 0, 0, 0, 0, 0, 0]}\n'
+    )
+    small = load_vocabulary(path)
+    assert (small.close_id, small.open_id, len(small), small.ids) == (20, 7, 3, [7, 3, 20])
+    assert small.nearest((0, 0, 0, 0, 0, 0, 1.0), units="oxe").id == 7  # opened: "let go"
+    assert load_vocabulary(str(path)) is small and load_vocabulary() is Vocabulary.default()
+    assert Vocabulary.default().source == str(DEFAULT_YAML)
+
+
+def test_records_round_trip_and_errors_name_their_source(vocab):
+    again = Vocabulary.from_records(vocab.records(), source="ckpt.pt")
+    assert again.actions == vocab.actions and again.source == "ckpt.pt"
+    with pytest.raises(ValueError, match=r"ckpt\.pt: actions\[0\]: id=-1"):
+        Vocabulary.from_records([{"id": -1, "text": "x", "delta": [0] * 7}], source="ckpt.pt")
+    with pytest.raises(ValueError, match=r"ckpt\.pt: expected a non-empty list"):
+        Vocabulary.from_records([], source="ckpt.pt")
+    with pytest.raises(KeyError, match=r"no action id 99; known ids \[0, 1, 2"):
+        vocab[99]
 
 
 def test_user_vocabulary_from_yaml(tmp_path):
@@ -115,7 +163,12 @@ def test_user_vocabulary_from_yaml(tmp_path):
     "body, match",
     [
         ("nothing: 1\n", "top-level key 'actions'"),
-        ('actions:\n  - {id: 3, text: "a", delta: [0, 0, 0, 0, 0, 0, null]}\n', r"actions\[0\]: id=3"),
+        ('actions:\n  - {id: -3, text: "a", delta: [0, 0, 0, 0, 0, 0, null]}\n', r"actions\[0\]: id=-3"),
+        (
+            'actions:\n  - {id: 4, text: "a", delta: [0, 0, 0, 0, 0, 0, null]}\n'
+            '  - {id: 4, text: "b", delta: [0, 0, 0, 0, 0, 0, 1]}\n',
+            r"ids \[4\] appear twice",
+        ),
         ('actions:\n  - {id: 0, text: "a", delta: [0, 0]}\n', "list of 7"),
         ('actions:\n  - {id: 0, text: "a", delta: [0, 0, .nan, 0, 0, 0, null]}\n', r"delta\[2\]"),
         ('actions:\n  - {id: 0, text: "a", delta: [0, 0, 0, 0, 0, 0, 5]}\n', r"delta\[6\]=5"),

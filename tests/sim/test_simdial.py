@@ -7,6 +7,7 @@ from ela.sim.gst.simdial import (
     SimQuestioner,
     answer_options,
     dense_annotation,
+    dense_annotations,
     judge,
     make_dialog,
     phrase,
@@ -104,6 +105,14 @@ def test_dense_relevance_scores_equivalent_partial_and_wrong():
     for text, value in zip(options, dense.relevance, strict=True):
         if text in ("2", "two", "there are two", "i see 2"):
             assert value == 1.0
+
+
+def test_every_round_of_a_dialog_gets_dense_relevance():
+    dialog, truths, facts = make_dialog(_graph(), 7, "a table", CATEGORIES, seed=3, rounds=10)
+    dense = dense_annotations(7, truths, facts)
+    assert [a.round_id for a in dense] == list(range(1, 11)) and {a.image_id for a in dense} == {7}
+    for rnd, a in zip(dialog.rounds, dense, strict=True):
+        assert len(a.relevance) == 100 and a.relevance[rnd.gt_index] == 1.0
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from ela.models.clip.model import ClipConfig, save_checkpoint
-from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, load_cliprt, save_cliprt, state_hash
+from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, load_cliprt, read_cliprt, save_cliprt, state_hash
+from ela.sim.cliprt.actions import Vocabulary
 from ela.workers.cliprt.learner import (
     CliprtLearner,
     LearnerConfig,
@@ -22,6 +23,13 @@ from ela.workers.cliprt.learner import (
 from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, split_heldout
 
 TEXTS = ["move arm left", "move arm right", "move arm up", "move arm down"]
+DELTAS = [(0, 0.05, 0), (0, -0.05, 0), (0, 0, 0.05), (0, 0, -0.05)]  # m
+VOCAB = Vocabulary.from_records(
+    [
+        {"id": i, "text": t, "delta": [*d, 0, 0, 0, None]}
+        for i, (t, d) in enumerate(zip(TEXTS, DELTAS, strict=True))
+    ]
+)
 PARAPHRASES = ["shift the arm to the left", "go right", "raise the arm", "lower the arm"]
 COLOURS = np.array([[220, 30, 30], [30, 200, 30], [30, 30, 220], [220, 220, 30]])
 SIZE = 32  # image side, pixels: small keeps each step cheap on a loaded 2-core machine
@@ -113,22 +121,27 @@ def test_samples_from_npz_shards_and_heldout_by_episode(tmp_path: Path):
     assert len(held) == 16 and {s["episode"] for s in held}.isdisjoint({s["episode"] for s in train})
 
 
-def test_ray_train_one_worker_learns_then_a_nan_resume_keeps_the_last_good(ray_local, ela_home, tmp_path):
+def test_one_worker_learns_in_a_task_then_a_nan_resume_keeps_the_last_good(ray_local, ela_home, tmp_path):
     data, held = colour_task(160, 0), colour_task(40, 1)
     cfg = LearnerConfig(epochs=2, lr=1e-3, batch_size=16, storage_path=str(tmp_path / "ray"), name="one")
     out = tmp_path / "final" / "cliprt.pt"
-    result = train_cliprt(data, TEXTS, tiny_cfg(), cfg, heldout=held, out_path=out)
+    result = train_cliprt(data, VOCAB, tiny_cfg(), cfg, heldout=held, out_path=out)
     assert result.stopped == ""
     assert [h["epoch"] for h in result.history] == [1, 2]
     assert result.history[1]["loss"] < result.history[0]["loss"]
     assert result.metrics["heldout_accuracy"] > 0.5 and result.metrics["heldout_steps"] == 40  # chance 0.25
     assert result.checkpoint == str(out) and out.is_file()
     assert state_hash(load_cliprt(out)) == result.rank_hashes[0]
+    assert read_cliprt(out).vocabulary == VOCAB.records()  # the policy's actions travel with it
+    assert not [p.name for p in out.parent.iterdir() if ".tmp" in p.name]  # copied atomically
+    # one worker trains in a plain Ray task: its checkpoints are folders of the run, the latest two kept
+    folders = sorted(p.name for p in Path(result.run_dir).iterdir())
+    assert folders == ["checkpoint_000000", "checkpoint_000001"]
 
     # The same run (same name) resumes from epoch 2 at an absurd learning rate: NaN within steps.
     bad = LearnerConfig(**{**cfg.__dict__, "epochs": 4, "lr": 1e30, "max_grad_norm": 0.0})
     kept_path = tmp_path / "kept.pt"
-    stopped = train_cliprt(data, TEXTS, tiny_cfg(), bad, heldout=held, out_path=kept_path)
+    stopped = train_cliprt(data, VOCAB, tiny_cfg(), bad, heldout=held, out_path=kept_path)
     assert "non-finite loss at epoch 2" in stopped.stopped
     assert stopped.metrics["epoch"] == 2 and len(stopped.history) == 2  # nothing after the last good epoch
     kept = load_cliprt(kept_path)
@@ -161,15 +174,22 @@ def test_bad_backbone_fails_before_training(tmp_path: Path):
     data = colour_task(16, 0)
     cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path))
     with pytest.raises(ValueError, match="not an open_clip architecture"):
-        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(name="ViT-Q-99")), cfg)
+        train_cliprt(data, VOCAB, CLIPRTConfig(clip=ClipConfig(name="ViT-Q-99")), cfg)
     with pytest.raises(FileNotFoundError, match="missing.pt"):
-        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(pretrained=str(tmp_path / "missing.pt"))), cfg)
+        train_cliprt(data, VOCAB, CLIPRTConfig(clip=ClipConfig(pretrained=str(tmp_path / "missing.pt"))), cfg)
     other = tmp_path / "other.pt"
     from ela.models.clip.model import create_clip
 
     save_checkpoint(create_clip(ClipConfig(image_size=64))[0], ClipConfig(image_size=64), other)
     with pytest.raises(ValueError, match="other.pt"):
-        train_cliprt(data, TEXTS, CLIPRTConfig(clip=ClipConfig(image_size=SIZE, pretrained=str(other))), cfg)
+        train_cliprt(data, VOCAB, CLIPRTConfig(clip=ClipConfig(image_size=SIZE, pretrained=str(other))), cfg)
+
+
+def test_samples_of_another_vocabulary_fail_before_training(tmp_path: Path):
+    three = Vocabulary.from_records(VOCAB.records()[:3], source="three.yaml")
+    cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path))
+    with pytest.raises(ValueError, match=r"action ids \[3\] are not in the action vocabulary three.yaml"):
+        train_cliprt(colour_task(16, 0), three, tiny_cfg(), cfg)
 
 
 def pretrained_checkpoint(path: Path, cfg: CLIPRTConfig | None = None) -> Path:
@@ -179,12 +199,12 @@ def pretrained_checkpoint(path: Path, cfg: CLIPRTConfig | None = None) -> Path:
     with torch.no_grad():
         model.clip.logit_scale.fill_(np.log(23.0))
         model.logit_bias_param.fill_(-3.5)
-    return save_cliprt(model, path, meta={"epoch": 3})
+    return save_cliprt(model, path, VOCAB.records(), meta={"epoch": 3})
 
 
 def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(tmp_path):
     path = pretrained_checkpoint(tmp_path / "pretrain.pt")
-    saved = torch.load(path, weights_only=True)["state_dict"]
+    saved = torch.load(path, weights_only=True)["weights"]
     torch.manual_seed(0)  # as the Ray Train worker seeds before building the model
     fresh = CLIPRT(tiny_cfg())
     assert fresh.logit_scale.item() == pytest.approx(10.0) and fresh.logit_bias.item() == -10.0
@@ -203,7 +223,7 @@ def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_l
     path = pretrained_checkpoint(tmp_path / "pretrain.pt")
     cfg = LearnerConfig(epochs=1, lr=1e-3, batch_size=16, num_workers=2, storage_path=str(tmp_path / "ray"),
                         name="two", init_checkpoint=str(path))  # fmt: skip
-    result = train_cliprt(colour_task(64, 0), TEXTS, tiny_cfg(), cfg, heldout=colour_task(8, 1))
+    result = train_cliprt(colour_task(64, 0), VOCAB, tiny_cfg(), cfg, heldout=colour_task(8, 1))
     assert len(result.rank_hashes) == 2 and result.rank_hashes[0] == result.rank_hashes[1]
     assert state_hash(load_cliprt(result.checkpoint)) == result.rank_hashes[0]
     assert result.metrics["heldout_steps"] == 8  # both replicas' shares counted
@@ -211,7 +231,9 @@ def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_l
     # 4 AdamW steps of 1e-3 move the log-scale and the bias by at most 0.004 each
     assert result.history[0]["logit_scale"] == pytest.approx(23.0, rel=0.01)
     assert result.history[0]["logit_bias"] == pytest.approx(-3.5, abs=0.01)
-    assert torch.load(result.checkpoint, weights_only=True)["meta"]["learner"]["init_checkpoint"] == str(path)
+    assert torch.load(result.checkpoint, weights_only=True)["extra"]["learner"]["init_checkpoint"] == str(
+        path
+    )
 
 
 def test_a_bad_init_checkpoint_fails_before_training(tmp_path: Path):
@@ -219,7 +241,7 @@ def test_a_bad_init_checkpoint_fails_before_training(tmp_path: Path):
 
     def start(path: Path) -> None:
         cfg = LearnerConfig(batch_size=8, storage_path=str(tmp_path), init_checkpoint=str(path))
-        train_cliprt(colour_task(16, 0), TEXTS, tiny_cfg(), cfg)
+        train_cliprt(colour_task(16, 0), VOCAB, tiny_cfg(), cfg)
 
     with pytest.raises(FileNotFoundError, match=r"LearnerConfig.init_checkpoint=.*missing.pt"):
         start(tmp_path / "missing.pt")
@@ -231,5 +253,5 @@ def test_a_bad_init_checkpoint_fails_before_training(tmp_path: Path):
         start(opaque)
     backbone = save_checkpoint(create_clip(ClipConfig(image_size=SIZE))[0], ClipConfig(image_size=SIZE),
                                tmp_path / "clip.pt")  # fmt: skip
-    with pytest.raises(ValueError, match=r"init_checkpoint=.*clip.pt.*format 'ela-clip/1'"):
+    with pytest.raises(ValueError, match=r"init_checkpoint=.*clip.pt.*holds a 'clip' model"):
         start(backbone)

@@ -77,8 +77,8 @@ class _TextCalls:
 
 
 def test_cached_policy_chooses_what_the_naive_policy_chooses(model, vocabulary):
-    ids = [a.id for a in vocabulary.actions]
-    cached, naive = Policy(model, vocabulary.texts, ids), NaivePolicy(model, vocabulary.texts, ids)
+    ids = vocabulary.ids
+    cached, naive = Policy(model, vocabulary), NaivePolicy(model, vocabulary)
     choices = []
     for episode, instruction in enumerate(["push the block", "push the ball to the left"]):
         cached.reset(instruction)
@@ -94,13 +94,13 @@ def test_cached_policy_chooses_what_the_naive_policy_chooses(model, vocabulary):
 def test_cache_encodes_actions_once_and_instruction_once_per_episode(model, vocabulary):
     counter = _TextCalls(model)
     try:
-        policy = Policy(model, vocabulary.texts)
+        policy = Policy(model, vocabulary)
         assert counter.rows == 50
         policy.reset("pick up the red mug")
         for frame in _frames(4):
             policy.act(frame)
         assert counter.rows == 51  # 50 actions + 1 instruction, whatever the number of steps
-        naive = NaivePolicy(model, vocabulary.texts)
+        naive = NaivePolicy(model, vocabulary)
         start = counter.rows
         naive.reset("pick up the red mug")
         for frame in _frames(4):
@@ -111,7 +111,7 @@ def test_cache_encodes_actions_once_and_instruction_once_per_episode(model, voca
 
 
 def test_instruction_matters_and_act_needs_reset(model, vocabulary):
-    policy = Policy(model, vocabulary.texts)
+    policy = Policy(model, vocabulary)
     with pytest.raises(RuntimeError, match="reset"):
         policy.act(_frames(1)[0])
     frame = _frames(1)[0]
@@ -119,19 +119,36 @@ def test_instruction_matters_and_act_needs_reset(model, vocabulary):
     first = policy.scores(frame)
     policy.reset("open the drawer")
     assert not np.allclose(first, policy.scores(frame))
-    with pytest.raises(ValueError, match="ids: expected 50"):
-        Policy(model, vocabulary.texts, [1, 2])
+    with pytest.raises(ValueError, match="expected a Vocabulary"):
+        Policy(model, vocabulary.texts)
 
 
-def test_policy_from_checkpoint_returns_vocabulary_ids(model, tmp_path):
+def test_policy_from_checkpoint_uses_the_vocabulary_stored_in_it(model, tmp_path):
+    """A checkpoint trained on another vocabulary (three actions, ids that are not positions): the
+    policy picks from that one, by the same scores as a policy handed it directly."""
+    mine = Vocabulary.from_records(
+        [
+            {"id": 10, "text": "move arm left", "delta": [0, 0.05, 0, 0, 0, 0, None]},
+            {"id": 30, "text": "move arm right", "delta": [0, -0.05, 0, 0, 0, 0, None]},
+            {"id": 20, "text": "open gripper", "delta": [0, 0, 0, 0, 0, 0, 1]},
+        ]
+    )
+    path = save_cliprt(model, tmp_path / "cliprt.pt", mine.records())
+    policy = Policy.from_checkpoint(str(path))
+    assert policy.ids == [10, 30, 20] and policy.texts == mine.texts
+    assert policy.vocabulary.records() == mine.records() and str(path) in policy.vocabulary.source
+    direct = Policy(model, mine)
+    for frame in _frames(4, seed=2):
+        policy.reset("push the block")
+        direct.reset("push the block")
+        assert policy.act(frame) == direct.act(frame) in (10, 20, 30)
+        np.testing.assert_allclose(policy.last_scores, direct.last_scores, rtol=1e-5, atol=1e-5)
     torch.manual_seed(1)
     opaque = CLIPRT(CLIPRTConfig(clip=ClipConfig(image_size=SIZE), action_text="opaque"))
-    path = save_cliprt(opaque, tmp_path / "cliprt.pt")
-    ids = [10, 20, 30]
-    policy = Policy.from_checkpoint(str(path), ["move arm left", "move arm right", "open gripper"], ids)
-    assert policy.model.cfg.action_text == "opaque"
+    policy = Policy.from_checkpoint(str(save_cliprt(opaque, tmp_path / "opaque.pt", mine.records())))
+    assert policy.model.cfg.action_text == "opaque"  # encodes "action 10", "action 30", "action 20"
     policy.reset("pick up the red mug")
-    assert policy.act(_frames(1)[0]) in ids
+    assert policy.act(_frames(1)[0]) in (10, 20, 30)
 
 
 def test_bench_policy_prints_both_rates_and_same_choices(capsys):

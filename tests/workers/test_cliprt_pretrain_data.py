@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ela.platform.store import RunStore
-from ela.sim.cliprt.actions import Vocabulary, supervision_from_delta
+from ela.sim.cliprt.actions import Vocabulary
 from ela.sim.env import TabletopEnv
 from ela.workers.cliprt.pretrain_data import (
     COMMON_TASKS,
@@ -54,7 +54,7 @@ def test_executed_deltas_convert_to_the_commanded_supervision():
         before = tcp_state(env)
         env.step(aid)
         delta = oxe_delta(before, tcp_state(env))
-        assert supervision_from_delta(delta) == aid, (text, delta)
+        assert vocab.nearest(delta, units="oxe", allow_none=True).id == aid, (text, delta)
     assert abs(delta[6] + 1.0) < 1e-9  # closing is a gripper change of -1
     env.close()
 
@@ -68,7 +68,8 @@ def test_samples_are_supervised_steps_of_common_tasks_and_seeded():
     for s in samples:
         assert s["task"] in COMMON_TASKS and s["task"] not in NOVEL_TASKS
         assert s["supervision"] == vocab[s["action_id"]].text
-        assert s["action_id"] == supervision_from_delta(s["delta"])  # the executed step, converted
+        executed = vocab.nearest(s["delta"], units="oxe", allow_none=True)  # the executed step, converted
+        assert s["action_id"] == executed.id
         assert s["image"].shape == (64, 64, 3) and s["image"].dtype == np.uint8
     seeds = {int(s["episode"].rsplit("/", 1)[1]) for s in samples}
     assert seeds == {1500, 1501}  # pick_up is Common task 1; clear of collection seeds 1000..1009

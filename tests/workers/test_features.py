@@ -59,18 +59,23 @@ class DyingExtractor(FeatureExtractor):
 DyingActor = ray.remote(num_cpus=0.5, max_restarts=0)(DyingExtractor)
 
 
-def test_batches_give_the_features_of_one_forward_pass():
+def test_batches_are_forward_passes_of_batch_size_images():
     torch.manual_seed(0)
     model, _, _ = create_clip(ClipConfig())
     rng = np.random.default_rng(1)
     for side in (128, 96):  # the model's side, and one it resizes
         images = rng.integers(0, 256, (7, side, side, 3), dtype=np.uint8)
-        want = encode_images(model, images, patches=True)
+        whole = encode_images(model, images, patches=True)
+        one = clip_image_features(model, images, batch_size=7, patches=True)
+        assert one.keys() == whole.keys() == {"global", "patch"}
+        assert one["global"].shape == (7, 128) and one["patch"].shape == (7, 64, 128)
         got = clip_image_features(model, images, batch_size=3, patches=True)
-        assert got.keys() == want.keys() == {"global", "patch"}
-        assert got["global"].shape == (7, 128) and got["patch"].shape == (7, 64, 128)
-        for key in want:
-            np.testing.assert_array_equal(got[key], want[key])
+        parts = [clip_image_features(model, images[i : i + 3], batch_size=3, patches=True) for i in (0, 3, 6)]
+        for key in whole:
+            np.testing.assert_array_equal(one[key], whole[key])
+            # a pass of 3 images and one of 7 may round the last bit apart (BLAS picks its kernel by size)
+            np.testing.assert_array_equal(got[key], np.concatenate([p[key] for p in parts]))
+            np.testing.assert_allclose(got[key], whole[key], atol=1e-6)
         assert clip_image_features(model, images, batch_size=2).keys() == {"global"}
     with pytest.raises(ValueError, match="batch_size=0"):
         clip_image_features(model, images, batch_size=0)

@@ -1,6 +1,7 @@
 """The supervised fleet on a real local Ray: exactly-once shards, also when an actor is killed."""
 
 import os
+import time
 
 import pytest
 import ray
@@ -69,6 +70,18 @@ def test_more_actors_than_cpus_still_finish_every_shard(ray_local, tmp_path):
     assert store.done_indices("squares") == list(range(8))
 
 
+def _dies(actor, seconds: float = 30.0) -> bool:
+    """Whether ``actor`` is reported dead within ``seconds`` (ray.kill lands asynchronously)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            ray.get(actor.__ray_ready__.remote(), timeout=seconds)
+        except RayActorError:
+            return True
+        time.sleep(0.2)
+    return False
+
+
 def test_an_error_propagates_and_the_fleet_kills_its_actors(ray_local, tmp_path):
     store = RunStore("fleet-error", home=str(tmp_path))
     made = []
@@ -79,9 +92,6 @@ def test_an_error_propagates_and_the_fleet_kills_its_actors(ray_local, tmp_path)
 
     with pytest.raises(ValueError, match="shard 2: bad input"):
         run_fleet(make, "process", range(4), n_actors=2)
-    assert len(made) == 2
-    for actor in made:
-        with pytest.raises(RayActorError):
-            ray.get(actor.process.remote(9), timeout=30)
+    assert len(made) == 2 and all(_dies(actor) for actor in made)
     with pytest.raises(ValueError, match="max_in_flight_per_actor is 0"):
         run_fleet(make, "process", range(4), n_actors=2, max_in_flight_per_actor=0)

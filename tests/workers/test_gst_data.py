@@ -21,7 +21,7 @@ def test_regions_are_the_clip_tokens_of_each_image(tmp_path):
     buf = io.BytesIO()
     np.savez(buf, images=images, image_ids=ids)
     store.write_shard("gst/images/train", 0, buf.getvalue(), ext="npz")
-    worker = RegionWorker(store, ckpt, batch_size=2)
+    worker = RegionWorker(store, ckpt)
     assert worker.encode_shard("train", 0) == 5
     assert worker.encode_shard("train", 0) == 0  # done: not written again
     want = encode_images(load_clip(ckpt)[0].eval(), images, patches=True)

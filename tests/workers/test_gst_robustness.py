@@ -1,6 +1,7 @@
 """GST's attacks: FGSM follows eq. 3.4, the token attack masks and recovers, the coreference attack
 substitutes synonyms for the question's objects."""
 
+import pytest
 import torch
 
 from ela.models.dialog import DialogModel, DialogModelConfig
@@ -24,7 +25,7 @@ def _setup(tmp_path):
     tok = WordTokenizer.build(texts + ["the object cup beaker"])
     torch.manual_seed(0)
     model = DialogModel(DialogModelConfig(vocab_size=len(tok), region_dim=6, d_model=32, n_heads=2))
-    torch.save(model.checkpoint(tok), tmp_path / "m.pt")
+    model.save(tmp_path / "m.pt", tok)
     dense = {i: {"round_id": 2, "relevance": [1.0, 0.5] + [0.0] * 98} for i in range(4)}
     regions = {i: torch.randn(3, 6) for i in range(4)}
     return RobustnessEvaluator(str(tmp_path / "m.pt"), dialogs, dense, regions, batch=2), tok, texts
@@ -49,8 +50,22 @@ def test_fgsm_moves_every_region_by_epsilon_along_the_relevance_weighted_gradien
     report = robustness_report(
         ev, train_mlm(["a red mug"], ev.tok, steps=2), load_synonyms(), [0.1], [0.3], 2
     )
-    assert set(report) == {"clean", "fgsm_0.1", "tokens_0.3", "tokens_0.3_std", "coreference"}
-    assert all(0.0 <= v <= 1.0 for k, v in report.items() if not k.endswith("std"))
+    assert set(report) == {"clean", "fgsm_0.1", "tokens_0.3", "tokens_0.3_std", "coreference", "units"}
+    assert all(0.0 <= v <= 1.0 for k, v in report.items() if not k.endswith("std") and k != "units")
+    # per round, for pairing two models' drops: one dense round (round 2) of each of the 4 dialogs
+    units = report["units"]
+    assert units["image_id"] == [0, 1, 2, 3] and units["round"] == [2, 2, 2, 2]
+    assert sum(units["clean"]) / 4 == pytest.approx(report["clean"])
+    assert sum(units["fgsm_0.1"]) / 4 == pytest.approx(report["fgsm_0.1"])
+
+
+def test_every_dense_round_of_a_dialog_is_attacked(tmp_path):
+    ev, _, _ = _setup(tmp_path)
+    both = {i: [{"round_id": r, "relevance": [1.0, 0.5] + [0.0] * 98} for r in (1, 2)] for i in range(4)}
+    ev2 = RobustnessEvaluator(str(tmp_path / "m.pt"), [d for d, _ in ev.items], both, ev.regions, batch=3)
+    assert ev2.units == {"image_id": [0, 0, 1, 1, 2, 2, 3, 3], "round": [1, 2] * 4}
+    per_round = ev2.ndcg_rounds()
+    assert per_round.shape == (8,) and per_round[1::2] == pytest.approx(ev.ndcg_rounds())
 
 
 def test_random_token_attack_masks_at_the_rate_and_recovers_with_the_mlm(tmp_path):

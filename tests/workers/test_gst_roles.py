@@ -1,5 +1,6 @@
 """GST's plain roles on a toy visual dialog whose answers are written in the image regions."""
 
+import numpy as np
 import pytest
 from toy_dialogs import toy_world
 
@@ -12,6 +13,7 @@ from ela.workers.gst.roles import (
     Teacher,
     VisDialEvaluator,
     generate_dialogs,
+    merge_units,
 )
 
 COLORS = ["red", "green", "blue", "yellow", "white", "black"]
@@ -50,6 +52,37 @@ def test_evaluator_ranks_the_true_option_first_on_held_out_images(trained):
     metrics = VisDialEvaluator(str(out / "teacher.pt")).evaluate(dialogs, regions, relevance)
     assert metrics["r@1"] > 0.8 and metrics["mean"] < 2.0
     assert metrics["ndcg"] > 0.8
+
+
+def test_evaluator_returns_per_round_units_keyed_by_image_and_round(trained):
+    out, _, _, _, _, _ = trained
+    regions, dialogs = toy_world(6, seed=99, colors=COLORS, n_options=N_OPTIONS)
+    every = {d["image_id"]: [{"round_id": t + 1, "relevance": [float(o == r["answer"]) for o in r["options"]]}
+                             for t, r in enumerate(d["rounds"])] for d in dialogs}  # fmt: skip
+    evaluator = VisDialEvaluator(str(out / "teacher.pt"))
+    metrics = evaluator.evaluate(dialogs, regions, every)
+    units = metrics["units"]
+    keys = list(zip(units["image_id"], units["round"], strict=True))
+    assert keys == [(d["image_id"], t) for d in dialogs for t in (1, 2, 3)]  # rounds 1-based
+    assert np.mean([1 / r for r in units["rank"]]) == pytest.approx(metrics["mrr"])
+    assert np.mean([r <= 1 for r in units["rank"]]) == pytest.approx(metrics["r@1"])
+    assert np.mean(units["ndcg"]) == pytest.approx(metrics["ndcg"])
+    # VisDial's one annotated round per dialog: NDCG on those rounds only, the same values there
+    second = {i: rounds[1] for i, rounds in every.items()}
+    one = evaluator.evaluate(dialogs, regions, second)["units"]
+    assert [v is not None for v in one["ndcg"]] == [t == 2 for _, t in keys]
+    assert [v for v in one["ndcg"] if v is not None] == pytest.approx(units["ndcg"][1::3])
+    # the same rounds in another dialog order: the same value on each (image_id, round)
+    shuffled = evaluator.evaluate(dialogs[::-1], regions, every)["units"]
+    by_key = dict(
+        zip(zip(shuffled["image_id"], shuffled["round"], strict=True), shuffled["rank"], strict=True)
+    )
+    assert [by_key[k] for k in keys] == units["rank"]
+    # scored in two parts (the job spreads a split over its actors), merged: the same metrics
+    merged = merge_units([evaluator.evaluate(dialogs[i::2], regions, every)["units"] for i in (0, 1)])
+    assert {k: v for k, v in merged.items() if k != "units"} == pytest.approx(
+        {k: v for k, v in metrics.items() if k != "units"}
+    )
 
 
 def test_generated_dialogs_carry_perplexity_and_the_filter_keeps_confident_answers(trained):

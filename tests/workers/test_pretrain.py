@@ -79,7 +79,7 @@ def test_scene_pairs_are_the_image_plus_crops_of_its_objects():
     assert crop_square(rgb, [10, 50, 30, 70], 0.0, 32).shape == (32, 32, 3)
 
 
-# 400 scenes x 6 epochs (156 steps of 64 pairs): a quarter of the 24 epochs this test once trained, and
+# 400 scenes x 8 epochs (26 steps of 64 pairs each): a third of the 24 epochs this test once trained, and
 # the pairs render in under half the time since renderers share their GL context. 100 held-out scenes,
 # so that retrieval is measured over 200 queries.
 SMOKE = PretrainConfig(
@@ -92,6 +92,7 @@ SMOKE = PretrainConfig(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # a few minutes alone on two cores; far longer when the cores are shared
 def test_smoke_pretraining_learns_retrieval_and_is_cached(ray_local, ela_home):
     path = ensure_pretrained_clip(SMOKE, log=True)
     assert path == str(checkpoint_path(SMOKE))
@@ -99,7 +100,7 @@ def test_smoke_pretraining_learns_retrieval_and_is_cached(ray_local, ela_home):
     assert cfg.name == "ela-tiny"
     import torch
 
-    meta = torch.load(path, weights_only=True)["meta"]
+    meta = torch.load(path, weights_only=True)["extra"]
     m = meta["metrics"]
     print({k: round(v, 3) if isinstance(v, float) else v for k, v in m.items()})
     assert m["n_candidates"] == 100

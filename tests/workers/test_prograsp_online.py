@@ -28,6 +28,7 @@ from ela.workers.prograsp.online import (
     OnlineConfig,
     box_iou,
     build_episode_scene,
+    choose_box,
     load_module_factory,
     non_ambiguous_entry,
     run_online_episode,
@@ -112,6 +113,21 @@ def test_prograsp_discovers_targets_that_silent_grasp_guesses(scenes):
     assert table["prograsp"]["discovery"] > table["silent"]["discovery"]
     assert table["prograsp"]["grasp_success"] >= table["silent"]["grasp_success"]
     assert table["prograsp"]["grasp_success"] > 0.0
+
+
+def test_the_random_proposal_baseline_grasps_a_seeded_object_box(scenes):
+    meta = scenes[0]
+    boxes = [tuple(float(v) for v in o["box"]) for o in meta["graph"]["objects"] if o["box"]]
+    vg, qgen, aint = stand_in_modules(meta)
+    picks = [choose_box("random", "", vg, qgen, aint, str, 3, 0.9, np.random.default_rng(s), boxes)[0]
+             for s in range(20)]  # fmt: skip
+    assert set(picks) <= set(boxes) and len(set(picks)) > 1  # any object of the scene, not only candidates
+    again = choose_box("random", "", vg, qgen, aint, str, 3, 0.9, np.random.default_rng(3), boxes)
+    assert again == (picks[3], [""], 0)  # seeded, and it asks nothing
+    r = run_online_episode(meta, "random", vg, qgen, aint, rng=3, answer_fn=str)  # from the scene's boxes
+    assert tuple(r["chosen_box"]) == picks[3] and r["questions"] == 0 and r["dialog"] == [meta["instruction"]]
+    with pytest.raises(ValueError, match="method 'random': expected the scene's proposals"):
+        choose_box("random", "", vg, qgen, aint, str, 3, 0.9, np.random.default_rng(0))
 
 
 def test_answer_fn_replaces_the_simulated_user(scenes):
@@ -254,17 +270,21 @@ def test_online_actor_runs_every_method_on_the_same_scene_once(trained, ela_home
     ids = sorted(read_scenes(paths["test-seen"]))
     ev = PrograspOnlineEvaluator(store, *(str(ckpt / f"{m}.pt") for m in ("clip", "vg", "qgen", "aint")),
                                  EvalConfig(), ProposalConfig(), OnlineConfig())  # fmt: skip
-    assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 3
-    assert ev.run_scene(1, paths["test-seen"], ids[1], True, 2, 0.9)["episodes"] == 3
+    assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 4
+    assert ev.run_scene(1, paths["test-seen"], ids[1], True, 2, 0.9)["episodes"] == 4
     assert ev.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 0  # done: skipped
     rows = list(store.iter_jsonl(STAGE))
     assert [(r["index"], r["method"]) for r in rows] == [
-        (i, m) for i in (0, 1) for m in ("silent", "literal", "prograsp")
+        (i, m) for i in (0, 1) for m in ("silent", "literal", "prograsp", "random")
     ]
-    assert [r["ambiguous"] for r in rows] == [True] * 3 + [False] * 3
-    assert [r["questions"] for r in rows] == [0, 2, 2] * 2
-    for k in (0, 3):  # the same seeds: the dialog does not depend on λ, only the choice does
+    assert [r["ambiguous"] for r in rows] == [True] * 4 + [False] * 4
+    assert [r["questions"] for r in rows] == [0, 2, 2, 0] * 2
+    for k in (0, 4):  # the same seeds: the dialog does not depend on λ, only the choice does
         assert rows[k + 1]["dialog"] == rows[k + 2]["dialog"]
-        assert rows[k]["source"] == ids[k // 3] and rows[k]["id"].startswith(ids[k // 3])
+        assert rows[k]["source"] == ids[k // 4] and rows[k]["id"].startswith(ids[k // 4])
+    other = PrograspOnlineEvaluator(store, *(str(ckpt / f"{m}.pt") for m in ("clip", "vg", "qgen", "aint")),
+                                    EvalConfig(), ProposalConfig(), OnlineConfig(),
+                                    stage="online/seed1/episodes")  # fmt: skip
+    assert other.run_scene(0, paths["test-seen"], ids[0], False, 2, 0.9)["episodes"] == 4  # its own shards
     for r in rows:
         assert r["grasp_success"] <= r["discovered"]  # success lifts the target: the box found it

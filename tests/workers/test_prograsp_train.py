@@ -17,7 +17,7 @@ from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes
 from ela.sim.prograsp.sim_user import SimUser, answer_kind
-from ela.workers.prograsp.evaluator import EvalConfig, PrograspEvaluator
+from ela.workers.prograsp.evaluator import EvalConfig, PrograspEvaluator, PrograspModules, grounding_check
 from ela.workers.prograsp.train import (
     ModuleTrainConfig,
     ProposalConfig,
@@ -83,7 +83,7 @@ def test_proposal_features_are_one_forward_pass_over_the_resized_crops() -> None
     model, _, _ = create_clip(ClipConfig())
     image = np.random.default_rng(2).integers(0, 256, (128, 128, 3), dtype=np.uint8)
     boxes = [(10.0, 12.0, 60.0, 50.0), (30.0, 40.0, 120.0, 110.0), (0.0, 0.0, 20.0, 24.0)]
-    feat = proposal_features(model, image, boxes, ProposalConfig(batch=2))  # two forward passes
+    feat = proposal_features(model, image, boxes, ProposalConfig())  # the crops in one forward pass
     crops = np.stack([np.asarray(Image.fromarray(c).resize((128, 128), Image.BILINEAR))
                       for c in crop_boxes(image, boxes, ProposalConfig().crop_margin)])  # fmt: skip
     want = encode_images(model, crops, patches=True)
@@ -187,6 +187,8 @@ def test_the_evaluator_traces_algorithm_1_and_skips_a_done_shard(data, tmp_path,
             assert len(rnd["log_p_answer"]) == len(rnd["log_p_region"]) == n and 0 <= rnd["random"] < n
             assert all(v <= 0 for v in rnd["log_p_region"]) and rnd["question"] and rnd["answer"]
         assert row["target"] == list(record.target)
+        boxes = load_features(data["feats"]["val"])[record.id]["boxes"].tolist()
+        assert row["random_proposal"] in boxes  # the random-proposal baseline: any box of the image
     # the same seed gives the same dialogs; a finished shard is not redone
     again = ev.evaluate_record(records[0], read_scenes(data["paths"]["val"])[ids[0]],
                                load_features(data["feats"]["val"])[ids[0]])  # fmt: skip
@@ -195,3 +197,38 @@ def test_the_evaluator_traces_algorithm_1_and_skips_a_done_shard(data, tmp_path,
         ev.evaluate_shard("val", 0, str(data["paths"]["val"]), str(data["feats"]["val"]), ids)["records"] == 0
     )
     assert Path(store.shard_path("eval/val", 0)).exists()
+
+
+def test_evaluator_shards_of_another_seed_go_to_their_own_stage(data, tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("ELA_HOME", str(tmp_path))
+    store = RunStore("prograsp1test")
+    c = data["ckpts"]
+    ev = PrograspEvaluator(store, data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(rounds=1, seed=1),
+                           stage="eval/seed1")  # fmt: skip
+    ids = [r.id for r in read_split(data["paths"]["val"])[1]][:1]
+    ev.evaluate_shard("val", 0, str(data["paths"]["val"]), str(data["feats"]["val"]), ids)
+    assert store.is_done("eval/seed1/val", 0) and not store.is_done("eval/val", 0)
+
+
+def test_the_offline_check_scores_each_gold_round_beside_chance(data) -> None:
+    c = data["ckpts"]
+    modules = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig())
+    _, records = read_split(data["paths"]["val"])
+    feats = load_features(data["feats"]["val"])
+    out = grounding_check(modules, records, feats)
+    assert out["ids"] == [f"{r.id}#{n}" for r in records for n in range(1, len(r.rounds) + 1)]
+    for module in ("vg", "aint"):
+        assert len(out[module]["hit"]) == len(out[module]["chance"]) == len(out["ids"]) > 0
+        assert set(out[module]["hit"]) <= {0, 1}
+    unit = 0
+    for r in records:  # chance: one of the image's proposals (VG), one of the record's candidates (A-int)
+        n_candidates = len({match_box(feats[r.id], b) for b in [*r.candidates, r.target]})
+        for _ in r.rounds:
+            assert out["vg"]["chance"][unit] == 1 / feats[r.id]["boxes"].shape[0]
+            assert out["aint"]["chance"][unit] == 1 / n_candidates
+            unit += 1
+    # VG's hit is its argmax over the proposals under the gold dialog of that round
+    first = records[0]
+    history = [first.instruction, first.rounds[0].question, first.rounds[0].answer]
+    top = int(np.argmax(modules.vg_log_probs(feats[first.id], history)))
+    assert out["vg"]["hit"][0] == int(top == match_box(feats[first.id], first.target))

@@ -12,16 +12,18 @@ from ela.models.cliprt.bc import BCConfig, BCModel, save_bc
 from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, save_cliprt
 from ela.platform.bus import Bus, BusConfig
 from ela.platform.recorder import read_messages
+from ela.sim.cliprt.actions import DEFAULT_YAML, Vocabulary
 from ela.sim.env import TabletopEnv, teleop_episode
 from ela.sim.tasks import TASKS
 from ela.workers.cliprt.evaluator import EvalConfig, SimEvaluator, evaluate, summarize
+from ela.workers.cliprt.policy import RandomPolicy
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> str:
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "cliprt.pt"
-    save_cliprt(CLIPRT(CLIPRTConfig()), path)
+    save_cliprt(CLIPRT(CLIPRTConfig()), path, Vocabulary.default().records())
     return str(path)
 
 
@@ -92,6 +94,38 @@ def test_trial_results_are_published_on_the_bus(checkpoint):
     assert got and got[0]["task"] == "point_to" and got[0]["steps"] == 2
 
 
+def _draws(policy: RandomPolicy, scene_seed: int, n: int = 60) -> list[int]:
+    policy.seed_trial(scene_seed)
+    policy.reset("point at the cup")
+    return [policy.act(None) for _ in range(n)]
+
+
+def test_the_random_policy_draws_uniformly_seeded_by_its_seed_and_the_trial():
+    vocab = Vocabulary.default()
+    first = _draws(RandomPolicy(vocab, seed=3), 100_000)
+    assert first == _draws(RandomPolicy(vocab, seed=3), 100_000)  # the same seeds: the same draws
+    assert set(first) <= set(vocab.ids) and len(set(first)) > 25  # 60 draws among 50 actions
+    assert first != _draws(RandomPolicy(vocab, seed=3), 100_001)  # another trial
+    assert first != _draws(RandomPolicy(vocab, seed=4), 100_000)  # another training seed
+    with pytest.raises(RuntimeError, match="before reset"):
+        RandomPolicy(vocab).act(None)
+
+
+def test_the_random_policy_runs_in_the_evaluator_on_the_trials_seeds():
+    ev = SimEvaluator(str(DEFAULT_YAML), kind="random", cfg=_cfg(max_steps=3, policy_seed=3))
+    chosen: list[int] = []
+    act = ev.policy.act
+    ev.policy.act = lambda image: chosen.append(act(image)) or chosen[-1]
+    a = ev.trial("point_to", 0)
+    first = chosen[:]
+    ev.trial("point_to", 1)  # a trial between does not change what trial 0 draws
+    del chosen[:]
+    b = ev.trial("point_to", 0)
+    ev.close()
+    assert chosen == first and a["steps"] == b["steps"] == len(first) and 1 <= len(first) <= 3
+    assert a["seed"] == 100_000 and first == _draws(RandomPolicy(Vocabulary.default(), 3), 100_000, len(first))
+
+
 def test_summary_has_per_task_success_and_family_averages():
     rows = [
         {"task": "point_to", "success": True, "steps": 5, "control_hz": 10.0},
@@ -106,7 +140,7 @@ def test_summary_has_per_task_success_and_family_averages():
 
 
 def test_actors_run_trials_in_parallel_with_the_same_results(checkpoint, tmp_path, ray_local):
-    bc = save_bc(BCModel(BCConfig()), tmp_path / "bc.pt")
+    bc = save_bc(BCModel(BCConfig(), Vocabulary.default().records()), tmp_path / "bc.pt")
     cfg = _cfg(tasks=["point_to", "open_drawer"], trials=2, max_steps=3)
     results, metrics = evaluate(checkpoint, "cliprt", cfg, label="cliprt")
     assert [(r["task"], r["trial"]) for r in results] == [

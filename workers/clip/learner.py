@@ -14,11 +14,12 @@ import ray
 import torch
 
 from ela.models.clip.contrastive import retrieval_metrics, zero_shot_accuracy
-from ela.models.clip.model import ClipConfig, create_clip, encode_images, encode_texts, save_checkpoint
+from ela.models.clip.model import ClipConfig, create_clip, encode_texts, save_checkpoint
 from ela.models.clip.train import ClipTrainer, TrainConfig, steps_per_epoch
 from ela.sim.world.captions import category_prompt
 from ela.sim.world.objects import CATEGORIES
 from ela.workers.clip.data import PairDataConfig, load_split
+from ela.workers.features import clip_image_features
 
 
 class Learner:
@@ -70,7 +71,7 @@ def evaluate_clip(
     model.eval()
     images, meta = load_split(data, "eval", home)
     scenes = [i for i, m in enumerate(meta) if m["kind"] == "scene"][:max_candidates]
-    image_emb = _batched_images(model, images[scenes])
+    image_emb = clip_image_features(model, images[scenes], 128)["global"]
     text_emb = encode_texts(model, tokenizer, [meta[i]["canonical"] for i in scenes])
     out = {**retrieval_metrics(image_emb, text_emb), "n_candidates": len(scenes)}
     crops = [i for i, m in enumerate(meta) if m["kind"] == "crop"]
@@ -78,16 +79,11 @@ def evaluate_clip(
         categories = sorted(CATEGORIES)
         class_emb = encode_texts(model, tokenizer, [category_prompt(c) for c in categories])
         labels = np.array([categories.index(meta[i]["category"]) for i in crops])
-        out["zero_shot_acc"] = zero_shot_accuracy(_batched_images(model, images[crops]), class_emb, labels)
+        crop_emb = clip_image_features(model, images[crops], 128)["global"]
+        out["zero_shot_acc"] = zero_shot_accuracy(crop_emb, class_emb, labels)
         out["zero_shot_chance"] = 1.0 / len(categories)
         out["n_crops"] = len(crops)
     return out
-
-
-def _batched_images(model, images: np.ndarray, batch: int = 128) -> np.ndarray:
-    return np.concatenate(
-        [encode_images(model, images[i : i + batch])["global"] for i in range(0, len(images), batch)]
-    )
 
 
 LearnerActor = ray.remote(num_cpus=1)(Learner)

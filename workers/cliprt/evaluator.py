@@ -2,10 +2,11 @@
 
 A trial: the task's scene from a fixed seed, the policy reads the instruction once (``reset``), then
 at every step picks the action from the current frame (``act`` — for CLIP-RT the language action with
-the highest similarity), the env looks its 7-D delta up in the vocabulary, solves IK and steps MuJoCo,
-until the task succeeds or its step limit is reached. Trial i of every task uses the scene seed
-``EvalConfig.seed + i``, so every variant meets the same scenes. Control Hz = steps per second of
-the whole loop (policy + IK + physics + rendering).
+the highest similarity), its 7-D delta comes from the action vocabulary stored in the policy's
+checkpoint, and the env solves IK and steps MuJoCo, until the task succeeds or its step limit is
+reached. Trial i of every task uses the scene seed ``EvalConfig.seed + i``, so every variant meets
+the same scenes (a random policy, kind "random", draws its actions from the trial's seed too).
+Control Hz = steps per second of the whole loop (policy + IK + physics + rendering).
 
 `SimEvaluator` is the plain class (one process); `evaluate` spreads the trials over Ray actors with
 workers/fleet.py. Each actor opens its own bus (telemetry: the env's streams plus a ``trial`` result
@@ -22,9 +23,10 @@ from typing import Any
 import numpy as np
 
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.sim.cliprt.actions import Vocabulary
 from ela.sim.tasks import TASKS
 
-POLICY_KINDS = ("cliprt", "bc")
+POLICY_KINDS = ("cliprt", "bc", "random")
 
 
 @dataclass
@@ -44,6 +46,7 @@ class EvalConfig:
     record: bool = False  # write every trial to MCAP (eval/<variant>/<task>-<trial>.mcap)
     frame_every: int = 1  # publish / record every n-th frame (0 = none)
     telemetry: bool = True  # publish on the zenoh bus (never blocks the work)
+    policy_seed: int = 0  # seeds the random policy (kind "random"): scene seed s draws from [policy_seed, s]
 
 
 def check_tasks(tasks: list[str], where: str = "EvalConfig.tasks") -> list[str]:
@@ -56,18 +59,30 @@ def check_tasks(tasks: list[str], where: str = "EvalConfig.tasks") -> list[str]:
     return list(tasks)
 
 
-def load_policy(checkpoint: str, kind: str, texts: list[str], device: str = "cpu"):
-    """A policy with ``reset(instruction)`` and ``act(image) -> id`` from a checkpoint file.
+def load_policy(checkpoint: str, kind: str, device: str = "cpu", seed: int = 0) -> tuple[Any, Vocabulary]:
+    """(a policy with ``reset(instruction)`` and ``act(image) -> id``, the action vocabulary its ids
+    name) from a checkpoint file, which holds both.
 
-    kind: "cliprt" (workers/cliprt_policy.Policy over the K action texts) or "bc" (models/cliprt_bc)."""
+    kind: "cliprt" (workers/cliprt/policy.Policy), "bc" (models/cliprt/bc.BCPolicy) or "random"
+    (workers/cliprt/policy.RandomPolicy, seeded with ``seed``; ``checkpoint`` is then an actions
+    file in the layout of sim/cliprt/data/actions.yaml)."""
     if kind == "cliprt":
         from ela.workers.cliprt.policy import Policy
 
-        return Policy.from_checkpoint(checkpoint, texts, device=device)
+        policy = Policy.from_checkpoint(checkpoint, device=device)
+        return policy, policy.vocabulary
     if kind == "bc":
         from ela.models.cliprt.bc import BCPolicy, load_bc
+        from ela.workers.cliprt.policy import vocabulary_of
 
-        return BCPolicy(load_bc(checkpoint, device=device))
+        model = load_bc(checkpoint, device=device)
+        return BCPolicy(model), vocabulary_of(model.actions, checkpoint)
+    if kind == "random":
+        from ela.sim.cliprt.actions import load_vocabulary
+        from ela.workers.cliprt.policy import RandomPolicy
+
+        vocabulary = load_vocabulary(checkpoint)
+        return RandomPolicy(vocabulary, seed), vocabulary
     raise ValueError(f"policy kind {kind!r}: expected one of {list(POLICY_KINDS)}")
 
 
@@ -84,16 +99,14 @@ class SimEvaluator:
         worker: str = "eval0",
         record_dir: str | None = None,
     ):
-        """checkpoint: a CLIP-RT (or BC) checkpoint file; kind: "cliprt" or "bc"; bus: where
-        telemetry goes (opened here, inside the actor); record_dir: folder of the MCAP files."""
+        """checkpoint: a CLIP-RT (or BC) checkpoint file, or for kind "random" an actions file; kind:
+        one of POLICY_KINDS; bus: where telemetry goes (opened here, inside the actor); record_dir:
+        folder of the MCAP files."""
         import torch
-
-        from ela.sim.cliprt.actions import Vocabulary
 
         self.cfg = cfg or EvalConfig()
         torch.set_num_threads(max(1, self.cfg.threads))
-        self.vocab = Vocabulary.default()
-        self.policy = load_policy(checkpoint, kind, self.vocab.texts, self.cfg.device)
+        self.policy, self.vocab = load_policy(checkpoint, kind, self.cfg.device, self.cfg.policy_seed)
         self.run_id, self.worker, self.record_dir = run_id, worker, record_dir
         self.bus = open_bus(bus, enabled=self.cfg.telemetry and bus is not None)
         self._envs: dict[str, Any] = {}
@@ -141,13 +154,15 @@ class SimEvaluator:
     def _loop(self, env, seed: int) -> dict[str, Any]:
         start = time.perf_counter()
         obs, info = env.reset(seed=seed)
+        if hasattr(self.policy, "seed_trial"):  # a random policy: the same draws wherever the trial runs
+            self.policy.seed_trial(seed)
         self.policy.reset(obs["instruction"])
         steps, success, policy_s = 0, bool(info["success"]), 0.0
         while not success and steps < env.max_steps:
             t = time.perf_counter()
             action = self.policy.act(obs["rgb"])
             policy_s += time.perf_counter() - t
-            obs, _, terminated, truncated, info = env.step(int(action))
+            obs, _, terminated, truncated, info = env.step(self.vocab[int(action)])  # its delta, its text
             steps += 1
             success = bool(info["success"])
             if terminated or truncated:

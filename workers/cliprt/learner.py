@@ -1,22 +1,25 @@
-"""The CLIP-RT learner: contrastive imitation learning (eq. 5.4) as a Ray Train ``TorchTrainer``.
+"""The CLIP-RT learner: contrastive imitation learning (eq. 5.4) in a Ray task or on Ray Train.
 
 A sample is one step of a demonstration (``workers/cliprt/samples.py``: image, instruction,
 supervision, action_id).
 
 ``CliprtLearner`` is the plain class (one process, no Ray): an optimizer over a :class:`CLIPRT`,
-``fit_epoch`` and ``evaluate``. :func:`train_cliprt` runs it data-parallel on Ray Train (gloo on the
-CPU, DDP through ``ray.train.torch.prepare_model``), reports loss and held-out accuracy per epoch with
-a checkpoint, stops on a non-finite loss keeping the last good checkpoint, and copies the final
-checkpoint to a given path. A run started again with the same ``storage_path`` and ``name`` resumes
-from its last checkpoint (Ray Train restores it). ``LearnerConfig.init_checkpoint`` starts a run from
-an earlier CLIP-RT checkpoint (finetuning from pretraining), its logit scale and bias included.
+``fit_epoch`` and ``evaluate``. :func:`train_cliprt` runs one worker in a Ray task, or several
+data-parallel on Ray Train (gloo on the CPU, DDP through ``ray.train.torch.prepare_model``); the same
+worker loop reports loss and held-out accuracy per epoch with a checkpoint, stops on a non-finite loss
+keeping the last good checkpoint, and copies the final checkpoint to a given path. A run started again
+with the same ``storage_path`` and ``name`` resumes from its last checkpoint.
+``LearnerConfig.init_checkpoint`` starts a run from an earlier CLIP-RT checkpoint (finetuning from
+pretraining), its logit scale and bias included.
 """
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 import uuid
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -33,7 +36,10 @@ from ela.models.cliprt.model import (
     save_cliprt,
     state_hash,
 )
+from ela.platform.cluster import connect
 from ela.platform.home import ela_home
+from ela.platform.store import atomic_file
+from ela.sim.cliprt.actions import Vocabulary
 from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, collate, split_heldout
 
 CHECKPOINT_FILE = "cliprt.pt"  # the model inside each Ray Train checkpoint directory
@@ -49,8 +55,11 @@ class LearnerConfig:
     weight_decay: float = 0.1  # AdamW weight decay on matrices (not on norms, biases, scale)
     max_grad_norm: float = 1.0  # gradient clipping (0 = off)
     heldout_fraction: float = 0.1  # share of episodes held out when no held-out samples are given
-    num_workers: int = 1  # Ray Train workers (data-parallel replicas)
-    cpus_per_worker: int = 1  # CPUs each worker reserves (and torch threads it uses)
+    num_workers: int = 1  # data-parallel replicas: more than one runs on Ray Train (DDP)
+    cpus_per_worker: int = 0  # CPUs each worker reserves and torch threads it uses; 0 = the cluster's
+    # CPUs split over the workers (a learner training alone gets the whole node)
+    ray_train: bool = False  # one worker on Ray Train's TorchTrainer too (else a plain Ray task, which
+    # starts in about a second instead of tens of seconds; the same loop, checkpoints and resume)
     use_gpu: bool = False  # one GPU per worker (NCCL) instead of the CPU (gloo)
     storage_path: str = ""  # Ray Train storage (absolute local path); "" = ELA_HOME/ray_train
     name: str = ""  # run name under storage_path; "" = a fresh one (set it to resume a run)
@@ -178,24 +187,38 @@ class CliprtLearner:
 
         Each replica scores its share (every ``world``-th sample); counts are summed over replicas.
         """
-        self.model.eval()
-        actions = self.model.encode_actions(action_texts, action_ids)
-        ids = torch.as_tensor(action_ids)
         mine = samples[self.rank :: self.world]
-        correct = 0
-        for start in range(0, len(mine), self.cfg.eval_batch_size):
-            chunk = mine[start : start + self.cfg.eval_batch_size]
-            batch = collate(chunk, self.load)
-            logits = self.model.similarity(
-                self.model.encode_context(batch["images"], batch["instructions"]), actions
-            )
-            chosen = ids[logits.argmax(dim=1).cpu()]
-            correct += int((chosen == torch.as_tensor(batch["action_ids"])).sum())
-        total = self.all_reduce(torch.tensor([float(correct), float(len(mine))]))
+        hits = step_correct(self.model, mine, action_texts, action_ids, self.cfg.eval_batch_size, self.load)
+        total = self.all_reduce(torch.tensor([float(hits.sum()), float(len(mine))]))
         return {
             "heldout_accuracy": float(total[0] / max(1.0, float(total[1]))),
             "heldout_steps": int(total[1]),
         }
+
+
+@torch.no_grad()
+def step_correct(
+    model: CLIPRT,
+    samples: list[dict],
+    action_texts: list[str],
+    action_ids: list[int],
+    batch_size: int = 64,
+    load: ImageLoader | None = None,
+) -> np.ndarray:
+    """``[n]`` 1/0 per sample, in order: whether the action ranked first among the K actions
+    (``action_texts``/``action_ids``) for the sample's image and instruction is its ``action_id``
+    (the held-out top-1 step accuracy's units; the offline check pairs them with a baseline's)."""
+    model.eval()
+    load = load or ImageLoader()
+    actions = model.encode_actions(action_texts, action_ids)
+    ids = torch.as_tensor(action_ids)
+    out = [np.zeros(0, dtype=np.int64)]
+    for start in range(0, len(samples), batch_size):
+        batch = collate(samples[start : start + batch_size], load)
+        logits = model.similarity(model.encode_context(batch["images"], batch["instructions"]), actions)
+        chosen = ids[logits.argmax(dim=1).cpu()]
+        out.append((chosen == torch.as_tensor(batch["action_ids"])).numpy().astype(np.int64))
+    return np.concatenate(out)
 
 
 # --- Ray Train ---------------------------------------------------------------------------------------
@@ -210,7 +233,7 @@ class LearnerResult:
     history: list[dict] = field(default_factory=list)  # one metrics dict per finished epoch
     stopped: str = ""  # "" when every epoch ran; else why training stopped (e.g. a NaN loss)
     rank_hashes: list[str] = field(default_factory=list)  # sha256 of each replica's final weights
-    run_dir: str = ""  # the Ray Train run directory (storage_path/name)
+    run_dir: str = ""  # the run's checkpoint directory (storage_path/name)
 
 
 def _reducer(world: int, device: torch.device):
@@ -238,63 +261,135 @@ def _gather_hashes(model: CLIPRT, world: int) -> list[str]:
     return [str(h) for h in out]
 
 
-def _report(model: CLIPRT, learner: CliprtLearner, metrics: dict, history: list, rank: int) -> None:
-    """``ray.train.report`` on every replica; rank 0 attaches the checkpoint (and optimizer state)."""
-    import ray.train
+class RayTrainSession:
+    """What the worker loop needs from its runner, on Ray Train: rank, world size, device, the run's
+    latest checkpoint folder, DDP wrapping, and reporting an epoch's metrics with a checkpoint folder."""
 
-    if rank != 0:
-        ray.train.report(metrics, checkpoint=None)
+    def __init__(self) -> None:
+        import ray.train
+        import ray.train.torch
+
+        context = ray.train.get_context()
+        self.rank, self.world = context.get_world_rank(), context.get_world_size()
+        self.device = ray.train.torch.get_device()
+
+    @contextlib.contextmanager
+    def latest(self) -> Iterator[Path | None]:
+        import ray.train
+
+        checkpoint = ray.train.get_checkpoint()
+        if checkpoint is None:
+            yield None
+            return
+        with checkpoint.as_directory() as folder:
+            yield Path(folder)
+
+    def prepare(self, model: torch.nn.Module) -> torch.nn.Module:
+        import ray.train.torch
+
+        return ray.train.torch.prepare_model(model, move_to_device=False)
+
+    def report(self, metrics: dict, folder: str | None) -> None:
+        import ray.train
+
+        checkpoint = ray.train.Checkpoint.from_directory(folder) if folder else None
+        ray.train.report(metrics, checkpoint=checkpoint)
+
+
+class TaskSession:
+    """The same for one worker in a plain process (a Ray task): checkpoint folders
+    ``<run_dir>/checkpoint_<n>`` (each written under a temporary name and renamed), the latest
+    ``keep`` of them kept; a run started again with the same ``run_dir`` resumes from the newest."""
+
+    rank, world = 0, 1
+
+    def __init__(self, run_dir: str | Path, keep: int, device: str = "cpu"):
+        self.run_dir, self.keep, self.device = Path(run_dir), max(1, keep), torch.device(device)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.metrics: dict = {}
+        self.checkpoint: Path | None = self._folders()[-1] if self._folders() else None
+
+    def _folders(self) -> list[Path]:
+        return sorted(p for p in self.run_dir.glob("checkpoint_*") if p.is_dir() and ".tmp" not in p.name)
+
+    @contextlib.contextmanager
+    def latest(self) -> Iterator[Path | None]:
+        yield self.checkpoint
+
+    def prepare(self, model: torch.nn.Module) -> torch.nn.Module:
+        return model
+
+    def report(self, metrics: dict, folder: str | None) -> None:
+        self.metrics = metrics
+        if folder is None:
+            return
+        folders = self._folders()
+        number = int(folders[-1].name.split("_")[-1]) + 1 if folders else 0
+        target = self.run_dir / f"checkpoint_{number:06d}"
+        tmp = self.run_dir / f"{target.name}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(folder, tmp)
+        tmp.rename(target)
+        self.checkpoint = target
+        for old in [*folders, target][: -self.keep]:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def _report(
+    session, model: CLIPRT, learner: CliprtLearner, metrics: dict, history: list, actions: list[dict]
+) -> None:
+    """Report on every replica; rank 0 attaches the checkpoint (with the policy's ``actions``) and the
+    optimizer state."""
+    if session.rank != 0:
+        session.report(metrics, None)
         return
     with tempfile.TemporaryDirectory(prefix="cliprt-ckpt-") as tmp:
         scalars = {k: v for k, v in metrics.items() if isinstance(v, (int, float, str))}
-        save_cliprt(model, Path(tmp) / CHECKPOINT_FILE, meta={"learner": asdict(learner.cfg), **scalars})
+        meta = {"learner": asdict(learner.cfg), **scalars}
+        save_cliprt(model, Path(tmp) / CHECKPOINT_FILE, actions, meta=meta)
         if not metrics.get("stopped"):
             state = {"optimizer": learner.optimizer.state_dict(), "step": learner.step, "history": history}
             torch.save(state, Path(tmp) / OPTIMIZER_FILE)
-        ray.train.report({**metrics, "history": history}, checkpoint=ray.train.Checkpoint.from_directory(tmp))
+        session.report({**metrics, "history": history}, tmp)
 
 
-def _resume(model: CLIPRT, learner: CliprtLearner) -> tuple[int, list[dict]]:
-    """Load Ray Train's latest checkpoint of this run, if any; (epochs done, history)."""
-    import ray.train
-
+def _resume(session, model: CLIPRT, learner: CliprtLearner) -> tuple[int, list[dict]]:
+    """Load the run's latest checkpoint, if any; (epochs done, history)."""
     from ela.models.cliprt.model import read_cliprt
 
-    checkpoint = ray.train.get_checkpoint()
-    if checkpoint is None:
-        return 0, []
-    with checkpoint.as_directory() as folder:
-        payload = read_cliprt(Path(folder) / CHECKPOINT_FILE)
-        model.load_state_dict(payload["state_dict"])
+    with session.latest() as folder:
+        if folder is None:
+            return 0, []
+        ckpt = read_cliprt(Path(folder) / CHECKPOINT_FILE)
+        ckpt.load_into(model)
         opt_file = Path(folder) / OPTIMIZER_FILE
         if not opt_file.is_file():  # a stopped run: start again from its last good weights
-            return int(payload["meta"].get("epoch", 0)), []
+            return int(ckpt.extra.get("epoch", 0)), []
         state = torch.load(opt_file, map_location="cpu", weights_only=True)
     learner.optimizer.load_state_dict(state["optimizer"])
     learner.step = int(state["step"])
-    return int(payload["meta"].get("epoch", 0)), list(state["history"])
+    return int(ckpt.extra.get("epoch", 0)), list(state["history"])
 
 
-def train_loop_per_worker(config: dict) -> None:
-    """The Ray Train worker function: build, (resume,) train, evaluate and report every epoch."""
+def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession | None = None) -> None:
+    """The worker function (Ray Train's, or a task's with a :class:`TaskSession`): build, (resume,)
+    train, evaluate and report every epoch."""
     import ray
-    import ray.train
-    import ray.train.torch
 
-    context = ray.train.get_context()
-    rank, world = context.get_world_rank(), context.get_world_size()
+    session = session or RayTrainSession()
+    rank, world, device = session.rank, session.world, session.device
     cfg = LearnerConfig(**config["learner"])
     model_cfg = config_from_dict(config["model"])
     torch.set_num_threads(max(1, cfg.cpus_per_worker))
-    device = ray.train.torch.get_device()
     model_cfg.clip.device = str(device)
     torch.manual_seed(cfg.seed)  # the same init everywhere; DDP also broadcasts rank 0's weights
     model = build_model(model_cfg, cfg)
     learner = CliprtLearner(model, cfg, rank=rank, world=world, all_reduce=_reducer(world, device))
-    start, history = _resume(model, learner)
-    learner.train_module = ray.train.torch.prepare_model(model, move_to_device=False)
+    start, history = _resume(session, model, learner)
+    learner.train_module = session.prepare(model)
     samples, heldout = ray.get(config["train_ref"]), ray.get(config["heldout_ref"])
-    texts, ids = config["action_texts"], config["action_ids"]
+    actions = config["actions"]
+    texts, ids = [a["text"] for a in actions], [a["id"] for a in actions]
     last_good = (_cpu_copy(model), {"epoch": start})
     stopped = ""
     for epoch in range(start, cfg.epochs):
@@ -311,12 +406,19 @@ def train_loop_per_worker(config: dict) -> None:
         history.append(metrics)
         if epoch + 1 == cfg.epochs:
             metrics = {**metrics, "rank_hashes": _gather_hashes(model, world), "stopped": ""}
-        _report(model, learner, metrics, history, rank)
+        _report(session, model, learner, metrics, history, actions)
         last_good = (_cpu_copy(model), metrics)
     if stopped:  # keep the last good weights as the run's final checkpoint, and say why
         model.load_state_dict(last_good[0])
         metrics = {**last_good[1], "stopped": stopped, "rank_hashes": _gather_hashes(model, world)}
-        _report(model, learner, metrics, history, rank)
+        _report(session, model, learner, metrics, history, actions)
+
+
+def _train_task(config: dict, run_dir: str, keep: int, device: str) -> tuple[dict, str | None]:
+    """One worker in a Ray task: the loop with a :class:`TaskSession`; (last metrics, checkpoint folder)."""
+    session = TaskSession(run_dir, keep, device)
+    train_loop_per_worker(config, session)
+    return session.metrics, str(session.checkpoint) if session.checkpoint else None
 
 
 def validate_backbone(model_cfg: CLIPRTConfig) -> None:
@@ -355,23 +457,39 @@ def check_init_checkpoint(model_cfg: CLIPRTConfig, path: str) -> None:
         raise type(e)(f"LearnerConfig.init_checkpoint={path!r}: {e}") from None
 
 
+def check_vocabulary(vocabulary: Vocabulary, samples: list[dict]) -> None:
+    """Fail before training when a sample's ``action_id`` is not an id of ``vocabulary`` (data
+    collected with another action vocabulary); the error names the vocabulary's file."""
+    if not isinstance(vocabulary, Vocabulary) or not len(vocabulary):
+        raise ValueError(f"vocabulary: expected a non-empty Vocabulary, got {vocabulary!r:.80}")
+    unknown = sorted({int(s["action_id"]) for s in samples} - set(vocabulary.ids))
+    if unknown:
+        raise ValueError(
+            f"samples: action ids {unknown[:10]} are not in the action vocabulary {vocabulary.source} "
+            f"(ids {vocabulary.ids[:10]}{'...' if len(vocabulary) > 10 else ''}); were they collected "
+            "with another?"
+        )
+
+
 def train_cliprt(
     samples: Any,
-    action_texts: list[str],
+    vocabulary: Vocabulary,
     model_cfg: CLIPRTConfig | None = None,
     cfg: LearnerConfig | None = None,
     heldout: list[dict] | None = None,
     out_path: str | Path | None = None,
-    action_ids: list[int] | None = None,
 ) -> LearnerResult:
     """Train CLIP-RT with contrastive imitation learning on Ray Train; returns a :class:`LearnerResult`.
 
     ``samples``: a list of sample dicts (module docstring) or a Ray Dataset of them (materialized
-    here: keep images as shard paths so the rows stay small). ``action_texts``/``action_ids``: the
-    K vocabulary actions the held-out accuracy picks from (ids default to 0..K-1). ``heldout``:
-    held-out samples; None splits ``cfg.heldout_fraction`` of the episodes off ``samples``.
+    here: keep images as shard paths so the rows stay small). ``vocabulary``: the K language actions
+    of the policy (the driver's choice, ``sim.cliprt.actions.load_vocabulary``): the held-out
+    accuracy picks from them, every sample's ``action_id`` must be one of their ids, and every
+    checkpoint stores them. ``heldout``: held-out samples; None splits ``cfg.heldout_fraction`` of
+    the episodes off ``samples``.
     ``out_path``: where the final checkpoint is copied. ``cfg.init_checkpoint``: a CLIP-RT checkpoint
-    to start from, checked against ``model_cfg`` here. Ray must be initialized (or starts locally).
+    to start from, checked against ``model_cfg`` here. Runs on the Ray this driver is connected to
+    (or starts one locally).
     """
     import ray
     from ray.train import CheckpointConfig, FailureConfig, RunConfig, ScalingConfig
@@ -382,11 +500,7 @@ def train_cliprt(
     if heldout is None:
         samples, heldout = split_heldout(samples, cfg.heldout_fraction, cfg.seed)
     heldout = check_samples(list(heldout), "heldout")
-    action_ids = list(range(len(action_texts))) if action_ids is None else [int(i) for i in action_ids]
-    if len(action_ids) != len(action_texts) or not action_texts:
-        raise ValueError(
-            f"action_ids: expected {len(action_texts)} ids (one per action text), got {len(action_ids)}"
-        )
+    check_vocabulary(vocabulary, samples + heldout)
     if len(samples) < cfg.batch_size:
         raise ValueError(
             f"samples: {len(samples)} training samples, fewer than LearnerConfig.batch_size={cfg.batch_size}"
@@ -395,18 +509,29 @@ def train_cliprt(
         check_init_checkpoint(model_cfg, cfg.init_checkpoint)
         model_cfg = replace(model_cfg, clip=replace(model_cfg.clip, pretrained=""))
     validate_backbone(model_cfg)
+    connect(local_ok=True)  # the cluster a driver is on, else an in-process one on 127.0.0.1
+    if cfg.cpus_per_worker <= 0:  # alone on the cluster: its CPUs, split over the workers
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        cfg = replace(cfg, cpus_per_worker=max(1, cpus // cfg.num_workers))
     storage = Path(cfg.storage_path or ela_home() / "ray_train").resolve()
     name = cfg.name or f"cliprt-{uuid.uuid4().hex[:8]}"
+    loop_config = {
+        "learner": asdict(cfg),
+        "model": asdict(model_cfg),
+        "train_ref": ray.put(samples),
+        "heldout_ref": ray.put(heldout),
+        "actions": vocabulary.records(),
+    }
+    if cfg.num_workers == 1 and not cfg.ray_train:
+        task = ray.remote(_train_task).options(
+            num_cpus=cfg.cpus_per_worker, num_gpus=1 if cfg.use_gpu else 0, max_retries=0
+        )
+        device = "cuda" if cfg.use_gpu else "cpu"
+        metrics, folder = ray.get(task.remote(loop_config, str(storage / name), cfg.keep_checkpoints, device))
+        return _collect(metrics, folder, out_path, storage / name)
     trainer = TorchTrainer(
         train_loop_per_worker,
-        train_loop_config={
-            "learner": asdict(cfg),
-            "model": asdict(model_cfg),
-            "train_ref": ray.put(samples),
-            "heldout_ref": ray.put(heldout),
-            "action_texts": list(action_texts),
-            "action_ids": action_ids,
-        },
+        train_loop_config=loop_config,
         torch_config=TorchConfig(backend="nccl" if cfg.use_gpu else "gloo"),
         scaling_config=ScalingConfig(
             num_workers=cfg.num_workers,
@@ -421,21 +546,23 @@ def train_cliprt(
         ),
     )
     result = trainer.fit()
-    return _collect(result, out_path, storage / name)
+    return _collect(
+        result.metrics, result.checkpoint.path if result.checkpoint else None, out_path, storage / name
+    )
 
 
-def _collect(result: Any, out_path: str | Path | None, run_dir: Path) -> LearnerResult:
-    metrics = dict(result.metrics or {})
-    if result.checkpoint is None:
-        raise RuntimeError(f"Ray Train run {str(run_dir)!r} ended without a checkpoint (metrics {metrics})")
-    source = Path(result.checkpoint.path) / CHECKPOINT_FILE
+def _collect(
+    metrics: dict | None, folder: str | None, out_path: str | Path | None, run_dir: Path
+) -> LearnerResult:
+    metrics = dict(metrics or {})
+    if folder is None:
+        raise RuntimeError(f"training run {str(run_dir)!r} ended without a checkpoint (metrics {metrics})")
+    source = Path(folder) / CHECKPOINT_FILE
     target = source
     if out_path is not None:
         target = Path(out_path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(target.name + ".tmp")
-        shutil.copyfile(source, tmp)
-        tmp.replace(target)
+        with atomic_file(target) as out, source.open("rb") as src:
+            shutil.copyfileobj(src, out)
     return LearnerResult(
         checkpoint=str(target),
         metrics={k: v for k, v in metrics.items() if k != "history"},

@@ -5,8 +5,9 @@ language supervisions. Offline, the broad data are episodes of the *Common* task
 sim: scripted ones (the language teleoperator drives) and exploratory ones (random vocabulary actions
 from the task's start state, seeded). Each executed step is measured as an OXE-style delta — the TCP
 moved by (dx, dy, dz) m and turned by (droll, dpitch, dyaw) rad about the world axes, the gripper
-changed by +1 (opened) / -1 (closed) / 0 — and `supervision_from_delta` converts it; a step below
-the smallest vocabulary step has no supervision and is dropped. The Novel tasks never appear here.
+changed by +1 (opened) / -1 (closed) / 0 — and ``Vocabulary.nearest(delta, units="oxe",
+allow_none=True)`` converts it; a step below half the smallest vocabulary step has no supervision
+and is dropped. The Novel tasks never appear here.
 
 Samples are stored as npz shards in the run store (``images`` [N, H, W, 3] uint8 and ``rows``, one
 JSON string per sample); a sample's ``image`` is ``"<shard>.npz#<row>"`` (workers/cliprt/samples.py).
@@ -24,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from ela.platform.store import RunStore
-from ela.sim.cliprt.actions import Vocabulary, supervision_from_delta
+from ela.sim.cliprt.actions import Vocabulary
 from ela.sim.tasks import TASKS
 
 COMMON_TASKS = tuple(name for name, cls in TASKS.items() if cls.family == "common")
@@ -91,14 +92,14 @@ def run_episode(env, seed: int, kind: str, steps: int, rng: np.random.Generator)
         image, instruction = obs["rgb"], obs["instruction"]
         obs, _, terminated, truncated, _ = env.step(chosen)
         delta = oxe_delta(before, tcp_state(env))
-        sid = supervision_from_delta(delta)
-        if sid is not None:  # the executed motion was below the smallest step: no supervision
+        action = vocab.nearest(delta, units="oxe", allow_none=True)
+        if action is not None:  # None: the executed motion was below the smallest step
             out.append(
                 {
                     "image": image,
                     "instruction": instruction,
-                    "supervision": vocab[sid].text,
-                    "action_id": sid,
+                    "supervision": action.text,
+                    "action_id": action.id,
                     "commanded": chosen,
                     "delta": delta.round(6).tolist(),
                 }

@@ -6,7 +6,11 @@ A sample::
      "instruction": "pick up the red mug",
      "supervision": "move the arm left by 5cm",   # the language action u, possibly a paraphrase
      "action_id": 12,                             # the low-level action a: same id = positive pair
-     "episode": 3}                                # optional: held-out splits keep episodes whole
+     "episode": 3,                                # optional: held-out splits keep episodes whole
+     "task": "pick_up"}                           # optional: the majority-action baseline counts per task
+
+``majority_actions`` / ``majority_correct`` are the majority-action reference baseline: each task's
+most frequent training action, scored 1/0 on every held-out step.
 """
 
 from __future__ import annotations
@@ -95,3 +99,25 @@ def as_samples(samples: Any) -> list[dict]:
     """
     rows = samples.take_all() if hasattr(samples, "take_all") else samples
     return [dict(row) for row in rows]
+
+
+def majority_actions(samples: list[dict]) -> dict[str, int]:
+    """Each task's most frequent ``action_id`` among ``samples`` (key ``task``; a tie goes to the
+    smallest id): the majority-action reference baseline, counted on training steps."""
+    counts: dict[str, dict[int, int]] = {}
+    for i, sample in enumerate(samples):
+        if "task" not in sample:
+            raise ValueError(f"samples[{i}]: no 'task' key; the majority action is counted per task")
+        per_task = counts.setdefault(sample["task"], {})
+        per_task[int(sample["action_id"])] = per_task.get(int(sample["action_id"]), 0) + 1
+    return {task: min(ids, key=lambda a: (-ids[a], a)) for task, ids in counts.items()}
+
+
+def majority_correct(train: list[dict], heldout: list[dict]) -> np.ndarray:
+    """``[n]`` 1/0 per held-out sample, in order: whether its task's majority training action
+    (``majority_actions(train)``) is its ``action_id``; 0 for a task with no training steps."""
+    majority = majority_actions(train)
+    for i, sample in enumerate(heldout):
+        if "task" not in sample:
+            raise ValueError(f"heldout[{i}]: no 'task' key; the majority action is counted per task")
+    return np.array([int(majority.get(s["task"]) == int(s["action_id"])) for s in heldout], dtype=np.int64)

@@ -113,11 +113,11 @@ def read_images(store: RunStore, split: str, index: int) -> tuple[np.ndarray, np
 class RegionWorker:
     """Encodes image shards into CLIP regions (global token + patch tokens) with one CLIP model."""
 
-    def __init__(self, store: RunStore, clip_checkpoint: str, threads: int = 1, batch_size: int = 64):
+    def __init__(self, store: RunStore, clip_checkpoint: str, threads: int = 1):
         from ela.models.clip.model import load_clip
 
         torch.set_num_threads(threads)
-        self.store, self.batch_size = store, batch_size
+        self.store = store
         self.model = load_clip(clip_checkpoint)[0].eval()
 
     def encode_shard(self, split: str, index: int) -> int:
@@ -126,7 +126,7 @@ class RegionWorker:
         from ela.workers.features import clip_image_features
 
         images, ids = read_images(self.store, split, index)
-        out = clip_image_features(self.model, images, self.batch_size, patches=True)
+        out = clip_image_features(self.model, images, batch_size=len(images), patches=True)  # a shard a pass
         regions = np.concatenate([out["global"][:, None, :], out["patch"]], axis=1)
         buf = io.BytesIO()
         torch.save({"image_ids": torch.from_numpy(ids), "regions": torch.from_numpy(regions).half()}, buf)

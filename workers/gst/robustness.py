@@ -14,13 +14,15 @@ import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 import yaml
 
 from ela.models.dialog import DialogModel
 from ela.models.gst.data import history_ids, pad, target_ids
 from ela.models.gst.mlm import DialogMLM, random_token_attack
-from ela.models.metrics import ndcg
+from ela.models.metrics import ndcg_per_round
+from ela.workers.gst.roles import dense_rounds
 
 # the synonym table ships with GST's sim data
 SYNONYMS = Path(str(importlib.resources.files("ela.sim.gst") / "data" / "synonyms.yaml"))
@@ -53,16 +55,24 @@ def coreference_attack(caption: str, rounds: Sequence[dict], question: str, syno
 
 
 class RobustnessEvaluator:
-    """NDCG of one checkpoint on the dense rounds of ``dialogs`` under each attack."""
+    """NDCG of one checkpoint on the dense rounds of ``dialogs`` under each attack; ``dense`` maps image
+    id → one ``{"round_id" (1-based), "relevance" [100]}`` or a list of them (workers/gst/roles.py)."""
 
-    def __init__(self, checkpoint: str, dialogs: Sequence[dict], dense: dict[int, dict], regions: dict,
+    def __init__(self, checkpoint: str, dialogs: Sequence[dict], dense: dict, regions: dict,
                  batch: int = 8):  # fmt: skip
         self.model, self.tok, _ = DialogModel.from_checkpoint(checkpoint)
-        self.items = [(d, dense[d["image_id"]]["round_id"] - 1) for d in dialogs if d["image_id"] in dense]
+        relevance = dense_rounds(dense)
+        self.items = [(d, t) for d in dialogs for t in range(len(d["rounds"]))
+                      if (d["image_id"], t + 1) in relevance]  # fmt: skip
         if not self.items:
             raise ValueError("no dialog has a dense annotation: robustness needs NDCG rounds")
-        self.relevance = torch.tensor([dense[d["image_id"]]["relevance"] for d, _ in self.items])
+        self.relevance = torch.tensor([relevance[d["image_id"], t + 1] for d, t in self.items])
         self.regions, self.batch = regions, batch
+
+    @property
+    def units(self) -> dict[str, list[int]]:
+        """``{"image_id", "round" (1-based)}`` of the rounds ``ndcg_rounds`` scores, in its order."""
+        return {"image_id": [d["image_id"] for d, _ in self.items], "round": [t + 1 for _, t in self.items]}
 
     def _context(self, d: dict, t: int, history: Callable | None) -> list[int]:
         caption, rounds = d["caption"], d["rounds"][:t]
@@ -70,7 +80,12 @@ class RobustnessEvaluator:
         return [*ids, self.tok.sep_id, *self.tok.encode(d["rounds"][t]["question"])]
 
     def ndcg(self, history: Callable | None = None, eps: float = 0.0) -> float:
-        """``history(dialog, t) -> ids`` perturbs the dialog history; ``eps`` > 0 applies FGSM (eq. 3.4)."""
+        """The mean of ``ndcg_rounds``: NDCG over the dense rounds, in 0..1."""
+        return float(self.ndcg_rounds(history, eps).mean())
+
+    def ndcg_rounds(self, history: Callable | None = None, eps: float = 0.0) -> np.ndarray:
+        """``[N]`` NDCG of each dense round (``units`` order); ``history(dialog, t) -> ids`` perturbs
+        the dialog history; ``eps`` > 0 applies FGSM (eq. 3.4)."""
         scores = []
         for start in range(0, len(self.items), self.batch):
             chunk = self.items[start : start + self.batch]
@@ -82,7 +97,7 @@ class RobustnessEvaluator:
             if eps > 0:
                 image = self.fgsm(image, context, options, self.relevance[start : start + len(chunk)], eps)
             scores.append(self.model.score_options(image, context, options))
-        return ndcg(torch.cat(scores), self.relevance)
+        return ndcg_per_round(torch.cat(scores), self.relevance)
 
     def fgsm(self, image, context, options, relevance, eps: float) -> torch.Tensor:
         """v + ε · sign(Σ_c r(a_c) ∇_v L(c_t, a_c)), L the option's negative log-likelihood (eq. 3.4)."""
@@ -115,13 +130,17 @@ class RobustnessEvaluator:
 def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM, synonyms: dict,
                       epsilons: Sequence[float], rates: Sequence[float], seeds: int) -> dict:  # fmt: skip
     """Every attack's NDCG for one checkpoint: ``clean``, ``fgsm_<ε>``, ``tokens_<rate>`` (mean and std
-    over ``seeds``) and ``coreference``."""
-    out = {"clean": evaluator.ndcg()}
+    over ``seeds``) and ``coreference``; and ``units``: the per-round NDCG, clean and under each FGSM ε
+    (``{"image_id", "round", "clean", "fgsm_<ε>"...}``), for pairing two models' drops round by round."""
+    clean = evaluator.ndcg_rounds()
+    out: dict = {"clean": float(clean.mean())}
+    units = {**evaluator.units, "clean": clean.tolist()}
     for eps in epsilons:
-        out[f"fgsm_{eps:g}"] = evaluator.ndcg(eps=eps)
+        attacked = evaluator.ndcg_rounds(eps=eps)
+        out[f"fgsm_{eps:g}"], units[f"fgsm_{eps:g}"] = float(attacked.mean()), attacked.tolist()
     for rate in rates:
         runs = torch.tensor([evaluator.random_tokens(rate, mlm, seed) for seed in range(seeds)])
         out[f"tokens_{rate:g}"] = float(runs.mean())
         out[f"tokens_{rate:g}_std"] = float(runs.std()) if seeds > 1 else 0.0
     out["coreference"] = evaluator.coreference(synonyms)
-    return out
+    return {**out, "units": units}

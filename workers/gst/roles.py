@@ -2,15 +2,19 @@
 perplexity filter and the VisDial evaluator. ``workers/gst/actors.py`` wraps them for Ray.
 
 Dialogs are dicts ``{"image_id", "caption", "rounds": [{"question", "answer", "ppl"?, "kept"?}],
-"silver"?}``; ``regions`` maps image id → a ``[R, D]`` float tensor of CLIP image tokens.
+"silver"?}``; ``regions`` maps image id → a ``[R, D]`` float tensor of CLIP image tokens; ``dense``
+maps image id → its dense relevance annotations, one ``{"round_id" (1-based), "relevance" [100]}`` or
+a list of them (SimDial annotates every round, VisDial one per dialog).
 """
 
 from __future__ import annotations
 
 import random
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
+import numpy as np
 import torch
 
 from ela.models.decoding import SamplingConfig, ngrams, sample
@@ -25,7 +29,7 @@ from ela.models.gst.data import (
     student_loss,
     target_ids,
 )
-from ela.models.metrics import ndcg, sparse_metrics
+from ela.models.metrics import gt_ranks, ndcg_per_round, sparse_metrics
 from ela.models.text import WordTokenizer
 
 
@@ -103,7 +107,7 @@ class DialogLearner:
             if progress is not None:
                 progress({"role": role, "epoch": epoch + 1, "epochs": cfg.epochs, "loss": losses[-1]})
         tail = losses[-max(1, steps_per_epoch) :]
-        torch.save(model.checkpoint(self.tok, role=role, train=asdict(cfg)), out_path)
+        model.save(out_path, self.tok, role=role, train=asdict(cfg))  # atomic: a killed learner leaves none
         return {
             "loss": sum(tail) / len(tail),
             "first_loss": losses[0],
@@ -226,17 +230,63 @@ class VisDialEvaluator:
         gt = torch.tensor([d["rounds"][t]["gt_index"] for d, t in items])
         return torch.cat(scores), gt, where
 
-    def evaluate(self, dialogs: Sequence[dict], regions, dense: dict[int, dict] | None = None) -> dict:
-        """``dense`` maps image id → ``{"round_id" (1-based), "relevance" [100]}``."""
+    def evaluate(self, dialogs: Sequence[dict], regions, dense: Mapping[int, Any] | None = None) -> dict:
+        """The VisDial protocol on every round of ``dialogs`` (``visdial_protocol``): the metrics and
+        their per-round ``units``; ``dense`` as in the module docstring."""
         scores, gt, where = self.option_scores(dialogs, regions)
-        metrics = sparse_metrics(scores, gt)
-        if dense:
-            rows = [i for i, (image_id, t) in enumerate(where)
-                    if image_id in dense and dense[image_id]["round_id"] == t + 1]  # fmt: skip
-            if rows:
-                relevance = torch.tensor([dense[where[i][0]]["relevance"] for i in rows])
-                metrics["ndcg"] = ndcg(scores[rows], relevance)
-        return metrics
+        return visdial_protocol(scores, gt, where, dense)
+
+
+def dense_rounds(dense: Mapping[int, Any] | None) -> dict[tuple[int, int], list[float]]:
+    """``dense`` (module docstring) as ``{(image_id, round_id): relevance [100]}``, round_id 1-based."""
+    out = {}
+    for image_id, given in (dense or {}).items():
+        for a in [given] if isinstance(given, Mapping) else given:
+            out[int(image_id), int(a["round_id"])] = a["relevance"]
+    return out
+
+
+def visdial_protocol(scores: Any, gt_index: Any, where: Sequence[tuple[int, int]], dense=None) -> dict:
+    """The VisDial metrics of option scores, with the per-round values two models are paired on.
+
+    Args:
+        scores: ``[N, 100]`` option scores of N rounds, higher = better (a model's log-likelihoods,
+            or a baseline's).
+        gt_index: ``[N]`` the ground-truth option of each round.
+        where: ``(image_id, round index)`` of each round, the index 0-based.
+        dense: the dense relevance annotations (module docstring), or None.
+
+    Returns:
+        ``{"r@1", "r@5", "r@10", "mrr", "mean"}`` over all rounds, ``"ndcg"`` over the annotated ones
+        (when there are any), and ``"units"``: ``{"image_id", "round" (1-based), "rank" (of the ground
+        truth, 1..100), "ndcg" (None where the round has no annotation)}``, lists of N.
+    """
+    metrics: dict[str, Any] = sparse_metrics(scores, gt_index)
+    relevance = dense_rounds(dense)
+    per_round: list[float | None] = [None] * len(where)
+    rows = [i for i, (image_id, t) in enumerate(where) if (image_id, t + 1) in relevance]
+    if rows:
+        values = ndcg_per_round(scores[rows], [relevance[where[i][0], where[i][1] + 1] for i in rows])
+        metrics["ndcg"] = float(values.mean())
+        for i, v in zip(rows, values.tolist(), strict=True):
+            per_round[i] = v
+    metrics["units"] = {"image_id": [int(i) for i, _ in where], "round": [int(t) + 1 for _, t in where],
+                        "rank": gt_ranks(scores, gt_index).tolist(), "ndcg": per_round}  # fmt: skip
+    return metrics
+
+
+def merge_units(parts: Sequence[Mapping[str, list]]) -> dict:
+    """The VisDial metrics of rounds scored in parts (e.g. a split's dialogs over several workers):
+    ``visdial_protocol``'s output for the concatenated ``units`` of ``parts``."""
+    units = {key: [v for part in parts for v in part[key]] for key in ("image_id", "round", "rank", "ndcg")}
+    ranks = np.asarray(units["rank"], dtype=np.float64)
+    metrics: dict[str, Any] = {"r@1": float(np.mean(ranks <= 1)), "r@5": float(np.mean(ranks <= 5)),
+                               "r@10": float(np.mean(ranks <= 10)), "mrr": float(np.mean(1.0 / ranks)),
+                               "mean": float(np.mean(ranks))}  # fmt: skip
+    dense = [v for v in units["ndcg"] if v is not None]
+    if dense:
+        metrics["ndcg"] = float(np.mean(dense))
+    return {**metrics, "units": units}
 
 
 def judge_against_scenes(
@@ -251,14 +301,15 @@ def judge_against_scenes(
     """The human evaluation of §3.7, automated: SimDial knows the truth. The questioner asks, ``first``
     answers (its answers form the history), ``second`` answers the same questions with the same
     history; each answer that can be judged from the scene graph (``images[i]["graph"]``) is right or
-    wrong. Returns win / lose / tie rates of ``second`` over ``first`` as in Table 3.5."""
+    wrong. Returns win / lose / tie rates of ``second`` over ``first`` as in Table 3.5, the answers
+    judged, and how many of them each got right (``first_right``, ``second_right``)."""
     from ela.sim.gst.simdial import judge, truth_of
     from ela.sim.world.objects import CATEGORIES
 
     categories = sorted(CATEGORIES)
     gen = torch.Generator().manual_seed(seed)
     dialogs = [{"image_id": im["image_id"], "caption": im["caption"], "rounds": []} for im in images]
-    win = lose = tie = 0
+    win = lose = tie = right_a = right_b = 0
     for _ in range(rounds):
         questions = questioner.ask(dialogs, regions, gen)
         answers_a = first.answer(dialogs, questions, regions, gen)
@@ -270,8 +321,10 @@ def judge_against_scenes(
                 continue
             ok_a, ok_b = judge(truth, a), judge(truth, b)
             win, lose, tie = win + (ok_b and not ok_a), lose + (ok_a and not ok_b), tie + (ok_a == ok_b)
+            right_a, right_b = right_a + ok_a, right_b + ok_b
     n = max(1, win + lose + tie)
-    return {"judged": win + lose + tie, "win": win / n, "lose": lose / n, "tie": tie / n}
+    return {"judged": win + lose + tie, "win": win / n, "lose": lose / n, "tie": tie / n,
+            "first_right": right_a, "second_right": right_b}  # fmt: skip
 
 
 def silver_accuracy(dialogs: Sequence[dict], graphs: dict[int, dict]) -> dict:
@@ -295,5 +348,6 @@ def silver_accuracy(dialogs: Sequence[dict], graphs: dict[int, dict]) -> dict:
     for kept, (right, judged) in tally.items():
         name = "kept" if kept else "dropped"
         out[f"{name}_judged"] = judged
+        out[f"{name}_right"] = right
         out[f"{name}_accuracy"] = right / judged if judged else float("nan")
     return out

@@ -6,8 +6,13 @@ for T rounds and keeps, per round, the accumulated candidates R and both modules
 over them. The dialog does not depend on λ (the asked candidate, the question and the answer never
 read r̂), and the first T' rounds of a T-round dialog are the T'-round dialog, so every method of
 Table 4.1 (PROGrasp λ = 0.9, LiteralGrasp λ = 0, A-int-only λ = 1, Random) and the whole λ × T grid
-of Fig. 4.5 are read off these rounds afterwards. SilentGrasp (VG on ℓ alone) and, where the split
-has dialogs, SilentGrasp with the ground-truth dialog history (GDH) are kept too.
+of Fig. 4.5 are read off these rounds afterwards. SilentGrasp (VG on ℓ alone), a seeded random
+proposal (the reference baseline: any box of the image, nothing read) and, where the split has
+dialogs, SilentGrasp with the ground-truth dialog history (GDH) are kept too.
+
+:func:`grounding_check` is the offline check that runs before: each module on the gold rounds of a
+split with dialogs (val) beside chance, VG's top-1 proposal against the target and A-int's pick of
+the target among the record's candidates.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from ela.sim.prograsp.sim_user import SimUser
 from ela.workers.prograsp.train import (
     colour_of,
     load_features,
+    match_box,
     proposal_tokens,
     question_match,
 )
@@ -141,12 +147,13 @@ class PrograspModules:
 
 
 class PrograspEvaluator:
-    """Evaluates shards of one split's records; writes ``eval/<split>`` shard ``index`` to the store."""
+    """Evaluates shards of one split's records; writes ``<stage>/<split>`` shard ``index`` to the store
+    (``stage``: ``eval``, or ``eval/seed<k>`` for the job's k-th training seed)."""
 
     def __init__(self, store: RunStore, clip_path: str, vg_path: str, qgen_path: str, aint_path: str,
-                 cfg: EvalConfig):  # fmt: skip
+                 cfg: EvalConfig, stage: str = "eval"):  # fmt: skip
         torch.set_num_threads(1)
-        self.store, self.cfg = store, cfg
+        self.store, self.cfg, self.stage = store, cfg, stage
         self.modules = PrograspModules(clip_path, vg_path, qgen_path, aint_path, cfg)
         self._split: tuple[str, dict, dict, dict] | None = None
 
@@ -160,7 +167,7 @@ class PrograspEvaluator:
     def evaluate_shard(self, split: str, index: int, split_path: str, features_path: str,
                        ids: list[str]) -> dict:  # fmt: skip
         """Evaluate the records ``ids`` of ``split``; a shard already done is left as it is."""
-        stage = f"eval/{split}"
+        stage = f"{self.stage}/{split}"
         if self.store.is_done(stage, index):
             return {"records": 0, "seconds": 0.0}
         start = time.perf_counter()
@@ -202,8 +209,9 @@ class PrograspEvaluator:
                            "question": rnd.question, "answer": rnd.answer, "asked": list(rnd.asked),
                            "random": pick.randrange(n), **tr})  # fmt: skip
         silent, proposals = silent_grasp(vg, record.instruction)
+        guess = random.Random(f"random-proposal:{seed}").randrange(feat["boxes"].shape[0])
         row = {"id": record.id, "target": list(record.target), "silent": list(proposals[silent]),
-               "rounds": rounds, "gdh": None}  # fmt: skip
+               "random_proposal": feat["boxes"][guess].tolist(), "rounds": rounds, "gdh": None}  # fmt: skip
         if record.rounds:  # SilentGrasp with the ground-truth dialog history
             history = [record.instruction, *(x for q in record.rounds for x in (q.question, q.answer))]
             logp = m.vg_log_probs(feat, history)
@@ -212,6 +220,58 @@ class PrograspEvaluator:
 
 
 PrograspEvalActor = ray.remote(num_cpus=1, max_restarts=1)(PrograspEvaluator)
+
+
+# ------------------------------------------------------------------------------- the offline check
+
+
+def grounding_check(modules: PrograspModules, records, feats: dict) -> dict:
+    """Each grounding module on the gold rounds of records with dialogs, beside chance.
+
+    A unit is one gold round n of one record (``<record id>#<n>``, n from 1):
+
+    - ``vg``: VG's top-1 proposal under the gold dialog D≤n is the target (1/0); chance 1 / proposals.
+    - ``aint``: A-int's most likely candidate for the gold (q_n, a_n), log P_A(a_n | I, r, q_n) over
+      the record's candidates, is the target (1/0); chance 1 / candidates.
+
+    Args:
+        modules: the loaded modules; records: IM-Dial records (those without rounds are skipped);
+        feats: record id -> proposal features (``load_features``).
+
+    Returns:
+        ``{"ids": [unit], "vg": {"hit": [1/0], "chance": [0..1]}, "aint": {"hit", "chance"}}``, the
+        lists paired by unit.
+    """
+    out = {"ids": [], "vg": {"hit": [], "chance": []}, "aint": {"hit": [], "chance": []}}
+    for record in records:
+        feat = feats[record.id]
+        boxes = [tuple(float(v) for v in b) for b in feat["boxes"].tolist()]
+        target = match_box(feat, record.target)
+        candidates = sorted({match_box(feat, c) for c in record.candidates} | {target})
+        aint = modules.answer_fn(feat)
+        history = [record.instruction]
+        for n, qa in enumerate(record.rounds, start=1):
+            history += [qa.question, qa.answer]
+            vg = modules.vg_log_probs(feat, history)
+            out["ids"].append(f"{record.id}#{n}")
+            out["vg"]["hit"].append(int(int(np.argmax(vg)) == target))
+            out["vg"]["chance"].append(1.0 / len(boxes))
+            scores = aint(qa.question, qa.answer, [boxes[i] for i in candidates])
+            out["aint"]["hit"].append(int(candidates[int(np.argmax(scores))] == target))
+            out["aint"]["chance"].append(1.0 / len(candidates))
+    return out
+
+
+def check_split(clip_path: str, vg_path: str, qgen_path: str, aint_path: str, cfg: EvalConfig,
+                split_path: str, features_path: str) -> dict:  # fmt: skip
+    """:func:`grounding_check` on one split's files with the modules of these checkpoints."""
+    torch.set_num_threads(1)
+    modules = PrograspModules(clip_path, vg_path, qgen_path, aint_path, cfg)
+    _, records = read_split(split_path)
+    return grounding_check(modules, records, load_features(features_path))
+
+
+check_split_task = ray.remote(num_cpus=1, max_retries=1)(check_split)
 
 
 def split_files(data_dir: str | Path, split: str) -> str:

@@ -2,9 +2,10 @@
 
 An episode rebuilds an IM-Dial-sim scene with the arm, lets a method pick a box, and grasps it:
 
-    SilentGrasp   VG alone on the instruction (no question)
-    LiteralGrasp  Algorithm 1's dialog with λ = 0 (VG reads the dialog, A-int is ignored)
-    PROGrasp      Algorithm 1's dialog with λ (0.9 in the paper)
+    SilentGrasp      VG alone on the instruction (no question)
+    LiteralGrasp     Algorithm 1's dialog with λ = 0 (VG reads the dialog, A-int is ignored)
+    PROGrasp         Algorithm 1's dialog with λ (0.9 in the paper)
+    Random proposal  the reference baseline: a seeded random object box of the scene (no module)
 
 The user is the simulated user of sim/prograsp/sim_user.py (or any ``answer_fn``, e.g. a person at a prompt).
 Object discovery: the chosen box has IoU > 0.5 with the target's box. Grasp success: the target
@@ -33,7 +34,8 @@ from ela.sim.prograsp.sim_user import SimUser
 from ela.sim.world.arm import Arm
 from ela.sim.world.scene import Scene, build_scene
 
-METHODS = ("silent", "literal", "prograsp")  # SilentGrasp, LiteralGrasp (λ = 0), PROGrasp (λ)
+METHODS = ("silent", "literal", "prograsp", "random")  # SilentGrasp, LiteralGrasp (λ = 0), PROGrasp (λ),
+# and the reference baseline: a random proposal
 QGen = Callable[[Sequence[str], Box], str]
 AInt = Callable[[str, str, Sequence[Box]], Any]
 # image [H, W, 3] uint8 and candidate proposal boxes (px) -> (vg, qgen, aint) bound to that image
@@ -79,11 +81,17 @@ def choose_box(
     T: int,
     lam: float,
     rng: np.random.Generator,
+    proposals: Sequence[Box] = (),
 ) -> tuple[Box, list[str], int]:
-    """(chosen box, dialog [ℓ, q1, a1, ...], number of questions asked) of ``method`` (one of METHODS)."""
+    """(chosen box, dialog [ℓ, q1, a1, ...], number of questions asked) of ``method`` (one of METHODS);
+    ``random`` draws one of ``proposals`` (every object box of the scene, px) with ``rng``."""
     if method == "silent":
         index, proposals = silent_grasp(vg, instruction)
         return proposals[index], [instruction], 0
+    if method == "random":
+        if not proposals:
+            raise ValueError("method 'random': expected the scene's proposals to draw from, got none")
+        return tuple(float(v) for v in proposals[int(rng.integers(len(proposals)))]), [instruction], 0
     if method not in METHODS:
         raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
     result = pragmatic_dialog(
@@ -111,7 +119,7 @@ def run_online_episode(
     Args:
         scene_meta: a ``<split>.scenes.jsonl`` entry ("spec", "graph", "target_id", "candidate_ids",
             "instruction").
-        method: "silent" | "literal" | "prograsp".
+        method: "silent" | "literal" | "prograsp" | "random" (a random object box of the scene).
         vg, qgen, aint: the modules, bound to this scene's image (models/prograsp/pragmatic.py's contracts).
         T: dialog rounds; lam: λ of PROGrasp (LiteralGrasp uses 0).
         rng: a numpy Generator or a seed (the asked candidate, the simulated user's wording).
@@ -134,7 +142,10 @@ def run_online_episode(
     if answer_fn is None:
         answer_fn = SimUser(target_id, graph, random.Random(int(rng.integers(2**31)))).answer
     instruction = scene_meta["instruction"]
-    box, dialog, questions = choose_box(method, instruction, vg, qgen, aint, answer_fn, T, lam, rng)
+    proposals = [tuple(o["box"]) for o in graph["objects"] if o.get("box")]
+    box, dialog, questions = choose_box(
+        method, instruction, vg, qgen, aint, answer_fn, T, lam, rng, proposals
+    )
     iou = box_iou(box, target_box)
     built, arm = scene if scene is not None else build_episode_scene(scene_meta, cfg)
     try:

@@ -2,9 +2,10 @@
 rebuilt IM-Dial-sim scenes.
 
 An actor loads the trained modules once; a shard is one test-seen scene, run by SilentGrasp,
-LiteralGrasp and PROGrasp in turn (the scene rebuilt for each, the same seeds for each: the asked
-candidates, Q-gen's sampling and the simulated user's wording), written as ``online/episodes`` shard
-``index`` of the run store. A scene marked ``single`` is first reduced to the target as the only
+LiteralGrasp, PROGrasp and the random-proposal baseline in turn (the scene rebuilt for each, the same
+seeds for each: the asked candidates, Q-gen's sampling and the simulated user's wording), written as
+shard ``index`` of the run store's ``online/episodes`` (or the stage it is given: one per training
+seed). A scene marked ``single`` is first reduced to the target as the only
 candidate (:func:`ela.workers.prograsp.online.non_ambiguous_entry`): the non-ambiguous group.
 """
 
@@ -47,10 +48,11 @@ class PrograspOnlineEvaluator:
 
     def __init__(self, store: RunStore, clip_path: str, vg_path: str, qgen_path: str, aint_path: str,
                  cfg: EvalConfig, features: ProposalConfig, online: OnlineConfig,
-                 grasp: GraspConfig | None = None):  # fmt: skip
+                 grasp: GraspConfig | None = None, stage: str = STAGE):  # fmt: skip
         torch.set_num_threads(1)
         self.store, self.cfg, self.features, self.online, self.grasp = store, cfg, features, online, grasp
-        # the modules (open_clip) load before anything renders: see grasp_cmd.run
+        self.stage = stage  # the run store's stage of this actor's episode shards
+        # the modules (open_clip) load before anything renders: see orchestration/prograsp/grasp.run
         self.modules = PrograspModules(clip_path, vg_path, qgen_path, aint_path, cfg)
         self._scenes: tuple[str, dict] | None = None
 
@@ -66,7 +68,7 @@ class PrograspOnlineEvaluator:
     ) -> dict:
         """Every method's episode on scene ``record_id`` of ``split_path`` (reduced to its target as the
         only candidate when ``single``); a shard already done is left as it is."""
-        if self.store.is_done(STAGE, index):
+        if self.store.is_done(self.stage, index):
             return {"episodes": 0, "seconds": 0.0}
         start = time.perf_counter()
         meta = self._scene(split_path, record_id)
@@ -88,7 +90,7 @@ class PrograspOnlineEvaluator:
             finally:
                 scene.close()
             rows.append({**row, "index": index, "source": record_id})
-        self.store.write_jsonl(STAGE, index, rows)
+        self.store.write_jsonl(self.stage, index, rows)
         return {"episodes": len(rows), "seconds": time.perf_counter() - start}
 
 

@@ -400,10 +400,7 @@ def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features
         ckpt, metrics = train_vg(cfg, records, feats, tokenizer, clip_path)
     else:
         ckpt, metrics = train_dialog(cfg, module, records, feats, tokenizer, extra, question_text)
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(ckpt, out.with_name(out.name + ".tmp"))
-    out.with_name(out.name + ".tmp").replace(out)
+    ckpt.save(out_path)  # models/checkpoint.py: temporary name, fsync, rename
     return {**metrics, "vocab": len(tokenizer), "seconds": time.perf_counter() - start}
 
 

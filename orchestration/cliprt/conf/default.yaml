@@ -1,5 +1,7 @@
 # The embedded study on one laptop: all 14 tasks, scripted teleoperation + STD, a tiny CLIP pretrained
-# on the sim's image-caption pairs (ela pretrain-clip builds and caches it), 10 trials per task (§5.5).
+# on the sim's image-caption pairs (ela pretrain-clip builds and caches it). 20 trials per task (§5.5
+# runs 10), the same scene seeds for every variant and the random baseline, so that the findings pair
+# 160 Common and 120 Novel trials per claim (docs/cliprt.md estimates the cost: about 75 min, CLIP cached).
 tasks: [point_to, pick_up, push_to, place_on, move_onto, slide_to, knock_over, flip,
         hide_under_cup, pour_into_bowl, stamp_next_to, close_laptop, open_drawer, open_trash_can]
 image_size: 96
@@ -10,4 +12,4 @@ pretrain: {scripted_episodes: 4, exploratory_episodes: 4, exploratory_steps: 10}
 pretrain_learner: {epochs: 3, batch_size: 32}
 learner: {epochs: 3, batch_size: 32}
 bc: {epochs: 3, batch_size: 32}
-eval: {trials: 10, actors: 2, frame_every: 0}
+eval: {trials: 20, actors: 2, frame_every: 0}

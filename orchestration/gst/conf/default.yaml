@@ -1,7 +1,11 @@
 # The README's main job on the embedded default: the low-data regime of §3.5.3 (30% of the gold
-# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. Under 30 min on 2 cores.
-data: {train: 400, val: 60, test: 60, pool: 700, ood: 320, shard_size: 40}
-clip_pretrain: true
+# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. Under 35 min on 2 cores
+# (29 min measured with 60 val dialogs; about 33 expected with the evaluation below, not yet measured).
+# 200 val dialogs with dense relevance on all 10 rounds: 2,000 paired rounds per model for the findings;
+# test keeps 20 (it is not in the findings). Each split is scored over both actors, so evaluation costs
+# (2,000 + 200) / 2 round-scorings per model instead of max(600, 600): about +40 s per model, +3 min.
+data: {train: 400, val: 200, test: 20, pool: 700, ood: 320, shard_size: 40}
+clip: {pretrained: ela-sim}  # the tiny CLIP pretrained on the sim's pairs (built once, cached)
 dialog: {d_model: 128, n_heads: 4, enc_layers: 2, dec_layers: 2, epochs: 8, batch_size: 64, threads: 2,
          length_buckets: 50}  # batches of similar history length: 1.5x faster steps
 student_epochs: 2  # passes over gold + silver (silver is 5x gold per iteration and accumulates)
@@ -10,3 +14,7 @@ gold_fraction: 0.3
 silver_per_gold: 5.0
 rounds: 10
 shard_size: 30
+# §3.6 on one dense round of each of the first 80 val dialogs, the token attack over 2 seeds: 80 x 34
+# scorings per model, the cost of the former 60 rounds x 46 (5 seeds)
+robustness_dialogs: 80
+attack_seeds: 2

@@ -1,0 +1,156 @@
+"""The staged-job base on a tiny two-stage job, against the real MLflow sqlite store, zenoh and Ray:
+resume skips finished stages, stage runs nest, metric names are cleaned, progress reaches the bus; and
+the three drivers choose the sim-pretrained CLIP the same way."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from ela.orchestration.job import JobConfig, StagedJob, metric_name, metrics_of
+from ela.platform.bus import BusConfig
+from ela.platform.config import ConfigError
+from ela.platform.store import RunStore
+
+
+@dataclass
+class TinyConfig(JobConfig):
+    experiment: str = "tiny"
+    telemetry: bool = False
+    fail: bool = False  # the second stage raises after its inner stage finished (an interrupted job)
+
+
+class TinyJob(StagedJob):
+    name = "tiny"
+
+    def __init__(self, cfg: TinyConfig):
+        super().__init__(cfg)
+        self.calls: list[str] = []
+
+    def stages(self) -> dict:
+        first = self.stage("first", self.first)
+        second = self.stage("second", lambda: self.second(first["n"]), {"n": first["n"]})
+        return {"first": first, "second": second}
+
+    def first(self) -> dict:
+        self.calls.append("first")
+        history = [{"epoch": 1, "loss": 0.5}, {"epoch": 2, "loss": 0.25}]  # logged as train/loss
+        numbers = {"n": 3, "r@1": 0.5, "acc@0.5": 0.25, "sum(x)": 2.0}
+        return {**numbers, "ok": True, "path": "x", "history": history}
+
+    def second(self, n: int) -> dict:
+        self.calls.append("second")
+        inner = self.stage("second/inner", lambda: {"half": n / 2})
+        if self.cfg.fail:
+            raise RuntimeError("interrupted")
+        return {"twice": 2 * n, "inner": inner["half"]}
+
+    def report(self, results: dict) -> None:
+        self.tracker.log_text(json.dumps(results["second"]), "report/tiny.json")
+
+
+def _children(client: MlflowClient, runs: list, parent: str) -> dict:
+    return {r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent}
+
+
+def test_metric_names_are_mlflow_legal_and_only_numbers_are_metrics():
+    assert metric_name("r@1") == "r_at_1" and metric_name("acc@0.5") == "acc_at_0.5"
+    assert metric_name("success/common/point_to") == "success/common/point_to"
+    assert metric_name("sum(x)") == "sum_x_" and metric_name("λ=0.9") == "λ_0.9"
+    assert metrics_of({"a": 1, "b": 0.5, "ok": True, "s": "x", "d": {"e": 1}, "l": [1]}) == {"a": 1, "b": 0.5}
+
+
+def test_a_failed_job_resumes_skipping_finished_stages_in_the_same_runs(ela_home: Path, ray_local) -> None:
+    with pytest.raises(RuntimeError, match="interrupted"), TinyJob(TinyConfig(fail=True)) as job:
+        job.run()
+    run_id = job.tracker.run_id
+    store = RunStore(run_id)
+    assert set(store.read_json("state.json")) == {"first", "second/inner"}
+
+    with TinyJob(TinyConfig(resume=run_id)) as again:
+        results = again.run()
+    assert again.tracker.run_id == run_id and again.calls == ["second"]  # first and inner were not run again
+    assert results["second"]["twice"] == 6 and store.read_json("state.json")["second"]["twice"] == 6
+
+    client = MlflowClient()
+    runs = client.search_runs([client.get_experiment_by_name("tiny").experiment_id])
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
+    assert parents[0].info.run_name == "tiny-default" and parents[0].data.params["experiment"] == "tiny"
+    stages = _children(client, runs, run_id)
+    assert sorted(r.info.run_name for r in runs if r.data.tags.get("mlflow.parentRunId") == run_id) == [
+        "first", "second"
+    ]  # fmt: skip
+    assert stages["second"].info.status == "FINISHED" and stages["second"].data.params == {"n": "3"}
+    inner = _children(client, runs, stages["second"].info.run_id)
+    assert list(inner) == ["inner"] and inner["inner"].data.metrics["half"] == 1.5  # "second/" dropped
+    first = stages["first"].data.metrics
+    assert set(first) == {"n", "r_at_1", "acc_at_0.5", "sum_x_", "seconds", "train/loss"}
+    curve = client.get_metric_history(stages["first"].info.run_id, "train/loss")
+    assert [(p.step, p.value) for p in curve] == [(1, 0.5), (2, 0.25)]
+    artifacts = {a.path for a in client.list_artifacts(run_id, "report")}
+    assert {"report/tiny.json", "report/stages.txt"} <= artifacts
+    summary = Path(client.download_artifacts(run_id, "report/stages.txt")).read_text().splitlines()
+    by_name = {line.split()[0]: line for line in summary}
+    assert "(earlier)" in by_name["first"] and "(earlier)" in by_name["second/inner"]
+    assert "(earlier)" not in by_name["second"] and summary[-1].startswith("this attempt")
+
+
+def test_progress_of_every_stage_reaches_the_bus(ela_home: Path, ray_local) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    got: list = []
+    with TinyJob(TinyConfig(telemetry=True, bus=BusConfig(listen=[endpoint]))) as job:
+        job.bus.subscribe(f"ela/{job.tracker.run_id}/driver/tiny/progress", got.append)
+        job.run()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not any("finished:" in m.json()["text"] for m in got):
+            time.sleep(0.05)
+    messages = [m.json() for m in got]
+    texts = [m["text"] for m in messages]
+    assert {"first: started", "second/inner: started", "second: started"} <= set(texts)
+    first = next(m for m in messages if m["text"].startswith("first: finished"))
+    assert first["stage"] == "first" and first["r_at_1"] == 0.5 and "ok" not in first
+
+
+def _driver_parsers():
+    from ela.orchestration import cliprt_ablation, gst_iter, prograsp_eval
+
+    return {"gst": gst_iter.parse, "prograsp": prograsp_eval.parse, "cliprt": cliprt_ablation.parse}
+
+
+@pytest.mark.parametrize("driver", ["gst", "prograsp", "cliprt"])
+def test_every_driver_chooses_the_sim_pretrained_clip_with_clip_pretrained(driver: str) -> None:
+    parse = _driver_parsers()[driver]
+    default, smoke = parse(["preset=default"]), parse(["preset=smoke"])
+    clip = (lambda c: c.model.clip) if driver == "cliprt" else (lambda c: c.clip)
+    key = "model.clip.pretrained" if driver == "cliprt" else "clip.pretrained"
+    assert clip(default).pretrained == "ela-sim" and clip(smoke).pretrained == ""
+    assert clip(parse(["preset=smoke", f"{key}=ela-sim"])).pretrained == "ela-sim"
+    with pytest.raises(ConfigError, match="clip_pretrain"):
+        parse(["preset=smoke", "clip_pretrain=true"])  # the old GST / PROGrasp switch is gone
+    assert isinstance(default, JobConfig) and default.experiment == driver and default.telemetry
+
+
+def test_component_configs_are_nodes_of_the_driver_trees() -> None:
+    from ela.models.gst.iir import IIRConfig
+    from ela.models.prograsp.pragmatic import PragmaticConfig
+
+    parsers = _driver_parsers()
+    gst = parsers["gst"](["preset=smoke", "seed=5", "iir.enabled=false", "iir.shrinkage=ledoit_wolf"])
+    assert isinstance(gst.iir, IIRConfig) and gst.iir.top_m == 16 and not gst.iir.enabled
+    assert gst.iir.shrinkage == "ledoit_wolf" and gst.dialog.seed == 5
+    prograsp = parsers["prograsp"](["preset=paper", "pragmatic.lam=0.8", "pragmatic.rounds=2", "seed=7"])
+    assert isinstance(prograsp.pragmatic, PragmaticConfig) and prograsp.pragmatic.lam == 0.8
+    assert prograsp.eval.rounds == 2 and prograsp.eval.seed == prograsp.pragmatic.seed == 7
+    with pytest.raises(ConfigError, match="pragmatic.rounds"):
+        parsers["prograsp"](["preset=smoke", "eval.rounds=2"])  # T has one key
+    with pytest.raises(ConfigError, match="pragmatic.lam"):
+        parsers["prograsp"](["preset=smoke", "pragmatic.lam=1.5"])
