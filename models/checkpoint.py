@@ -9,16 +9,21 @@ A checkpoint is one ``torch.save`` file holding a dict of plain data and tensors
                 policy's language actions, one {"id", "text", "delta"} per action in head order
     extra       JSON-like facts about the run that wrote it (epoch, role, learner config, metrics)
     weights     the state dict, on the CPU
+    digest      "sha256:<hex>" of everything above (:func:`payload_digest`): the weights' bytes, dtypes
+                and shapes, and the plain data
 
 :func:`save_checkpoint` writes it through ``ela.platform.store.atomic_file`` (a temporary name in the
 same folder, fsync, rename), so a reader finds the old file or the whole new one, never half of one.
-:func:`load_checkpoint` reads it with ``torch.load(weights_only=True)``; every error names the file.
+:func:`load_checkpoint` reads it with ``torch.load(weights_only=True)`` and recomputes the digest, so
+flipped bytes in a weight are an error, not a silently different model; every error names the file.
+Files of this format written before digests existed have none and load unchecked.
 Each model module keeps its own small ``save_*``/``load_*`` on top (the configs it stores, how it
 rebuilds itself); the file layout and the writing live only here.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
@@ -31,7 +36,7 @@ from ela.models.text import WordTokenizer
 from ela.platform.store import atomic_file
 
 FORMAT = "ela-checkpoint/2"
-KEYS = ("format", "kind", "configs", "vocabulary", "extra", "weights")
+KEYS = ("format", "kind", "configs", "vocabulary", "extra", "weights")  # "digest" too, since it was added
 OLD_FORMATS = ("ela-clip/1", "ela-cliprt/1", "ela-cliprt-bc/1")  # one format per model, before this one
 
 
@@ -105,6 +110,7 @@ def save_checkpoint(
         "extra": _plain(dict(extra or {}), "extra"),
         "weights": {k: v.detach().cpu() for k, v in weights.items()},
     }
+    payload["digest"] = payload_digest(payload)
     with atomic_file(path) as f:
         torch.save(payload, f)
     return Path(path)
@@ -157,6 +163,19 @@ def from_payload(
         raise CheckpointError(
             f"checkpoint {path!r}: missing {', '.join(map(repr, missing))} (format {FORMAT})"
         )
+    types = {"kind": str, "configs": dict, "vocabulary": (list, type(None)), "extra": dict, "weights": dict}
+    wrong = [k for k, t in types.items() if not isinstance(payload[k], t)]
+    if not wrong:
+        wrong = [f"weights[{k!r}]" for k, v in payload["weights"].items() if not isinstance(v, torch.Tensor)]
+    if wrong:
+        raise CheckpointError(f"checkpoint {path!r}: {', '.join(wrong)} of the wrong type (format {FORMAT})")
+    if "digest" in payload:
+        expected, actual = payload["digest"], payload_digest(payload)
+        if expected != actual:
+            raise CheckpointError(
+                f"checkpoint {path!r} does not match its digest: it records {expected!r}, its contents "
+                f"hash to {actual!r}; the file was changed or damaged after it was written: build it again"
+            )
     kinds = [kind] if isinstance(kind, str) else list(kind or ())
     if kinds and payload["kind"] not in kinds:
         raise CheckpointError(
@@ -213,6 +232,38 @@ class VocabCheckpoint:
             ) from None
         model = ckpt.load_into(cls(cfg))
         return model.eval(), WordTokenizer(ckpt.vocabulary or ()), ckpt.extra
+
+
+def payload_digest(payload: Mapping[str, Any]) -> str:
+    """``"sha256:<hex>"`` of a checkpoint payload's format, kind, configs, vocabulary, extra and weights
+    (each tensor's dtype, shape and bytes), in a canonical order: what ``digest`` records, loading checks."""
+    digest = hashlib.sha256()
+    for key in KEYS:
+        digest.update(key.encode())
+        _feed(digest, payload.get(key))
+    return f"sha256:{digest.hexdigest()}"
+
+
+def _feed(digest: Any, value: Any) -> None:
+    """Add ``value`` to ``digest``, tagged by type, so that no two plain values hash alike."""
+    if isinstance(value, torch.Tensor):
+        flat = value.detach().cpu().contiguous().reshape(-1)
+        data = flat.view(torch.uint8).numpy().tobytes() if flat.numel() else b""
+        digest.update(f"x{value.dtype}{tuple(value.shape)}{len(data)}:".encode() + data)
+    elif isinstance(value, Mapping):
+        digest.update(f"d{len(value)}:".encode())
+        for key in sorted(value, key=str):
+            _feed(digest, key)
+            _feed(digest, value[key])
+    elif isinstance(value, list | tuple):
+        digest.update(f"{'l' if isinstance(value, list) else 't'}{len(value)}:".encode())
+        for item in value:
+            _feed(digest, item)
+    elif value is None or isinstance(value, bool | int | float | str):
+        text = repr(value).encode()
+        digest.update(f"{type(value).__name__[0]}{len(text)}:".encode() + text)
+    else:
+        raise TypeError(f"checkpoint digest: a {type(value).__name__} is not plain data")
 
 
 def _plain(value: Any, where: str) -> Any:

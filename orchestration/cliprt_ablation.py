@@ -5,20 +5,30 @@
         python orchestration/cliprt_ablation.py [key=value ...]
 
 Stages: collect teleoperated demonstrations of the study's tasks (or read ``dataset=<index>``) → STD
-augments each (3 extra trajectories) → broad pretraining data from the Common tasks (7-D actions
-converted to language) → pretrain CLIP-RT (``pretrain``) and, for CLIP-RT-Action, pretrain it on the
-same data with opaque supervision (``pretrain_action``) → for each variant, finetune from its
-pretraining checkpoint (every weight, the logit scale and bias) and evaluate in closed loop:
+augments each (3 extra trajectories) → ``heldout`` keeps whole demonstration episodes out of every
+finetuning (``learner.heldout_fraction``) and scores the majority-action baseline on their steps →
+broad pretraining data from the Common tasks (7-D actions converted to language) → pretrain CLIP-RT
+(``pretrain``) and, for CLIP-RT-Action, pretrain it on the same data with opaque supervision
+(``pretrain_action``) → for each variant, finetune from its pretraining checkpoint (every weight, the
+logit scale and bias), check it offline (held-out top-1 step accuracy beside the majority action's,
+with its paired interval, in the log before any trial) and evaluate it in closed loop:
 
     cliprt          pretrained, finetuned on teleoperation + STD data
     cliprt_action   the same with actions as opaque tokens ("action 17"), in pretraining too
     cliprt_passive  the same as cliprt without STD (teleoperation only)
     cliprt_zero     pretraining only (the pretrain checkpoint itself)
     bc              the pretrained encoders with a classifier head over the 50 ids (models/cliprt/bc.py)
+    random          the reference baseline: uniform seeded draws among the vocabulary's actions
 
 Each stage and each variant is an MLflow run nested under the study's run; a variant logs
 ``success/<family>/<task>``, ``success/common``, ``success/novel``, ``control_hz`` and its training
-curves (``train/*`` per epoch). The study's run gets the Fig. 5.26 chart and the summary table.
+curves (``train/*`` per epoch), and a learned one its offline check (``heldout/*``). Every variant runs
+the same trials (scene seeds ``eval.seed + i``). The study's run gets the Fig. 5.26 chart, the summary
+table and the findings (``report/findings.{json,md}``, orchestration/cliprt/findings.py): Fig. 5.26's
+claims on Common and Novel and every learned variant's margins over the majority action and the random
+policy, each with its 95% interval over paired units; the job's log ends with their table.
+``seeds=N`` trains every pretraining and variant N times (seeds ``seed + k``) on the same data, held-out
+steps and trials, and the findings pool them.
 State lives in the run store's ``state.json``; ``resume=<run_id>`` continues after the last finished
 stage. A pretraining stage runs only when a chosen variant starts from it.
 

@@ -14,7 +14,11 @@ returns what its ``report`` needs. The base owns the rest:
   ``ela/<run_id>/driver/<name>/progress`` for every stage and every fleet shard;
 - metric names: every number a stage returns is logged under its MLflow-legal name (:func:`metric_name`);
 - the end of the job: the driver's ``report`` on the parent run, then the summary of every stage's time
-  (``report/stages.txt``).
+  (``report/stages.txt``);
+- a clean stop: SIGTERM (what ``ray job stop`` sends) raises :class:`JobStopped` in the driver, so the open
+  stage runs and the parent run end KILLED (not RUNNING forever) and ``resume=<run_id>`` continues them;
+- integrity on resume: a finished stage is skipped only while the shards it wrote still match their
+  markers (``shards.json`` records which stage wrote which); otherwise it runs again and redoes them.
 
 Entry points stay thin (``orchestration/gst_iter.py``): ``run_job(GSTJob, parse, argv)``.
 """
@@ -22,7 +26,9 @@ Entry points stay thin (``orchestration/gst_iter.py``): ``run_job(GSTJob, parse,
 from __future__ import annotations
 
 import re
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -37,6 +43,7 @@ from ela.workers.fleet import FleetReport, run_fleet
 
 C = TypeVar("C", bound="JobConfig")
 STATE = "state.json"  # in the run directory: stage name -> its result, written after every stage
+SHARDS = "shards.json"  # in the run directory: stage name -> {store stage: [shard indices it wrote]}
 _ILLEGAL = re.compile(r"[^/\w.\- :]")  # what MLflow refuses in a metric name
 
 
@@ -74,6 +81,16 @@ def metrics_of(result: Mapping[str, Any]) -> dict[str, float]:
     }
 
 
+class JobStopped(KeyboardInterrupt):
+    """The driver was told to stop (SIGTERM, as ``ray job stop`` sends); a KeyboardInterrupt, so that
+    ``except Exception`` in a stage does not swallow it and every MLflow run it unwinds ends KILLED."""
+
+
+def _stop_on_sigterm(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one stop is enough: let the runs end undisturbed
+    raise JobStopped(f"stopped by {signal.Signals(signum).name}")
+
+
 class StagedJob:
     """A job's run directory, MLflow runs, resume state, bus progress and summary (module docstring).
 
@@ -89,19 +106,32 @@ class StagedJob:
         self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=run_name)
         self.store = RunStore(self.tracker.run_id)
         self.state: dict[str, Any] = self.store.read_json(STATE, default={}) or {}
+        self.shards: dict[str, dict[str, list[int]]] = self.store.read_json(SHARDS, default={}) or {}
         self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
         self._open: list[str] = []  # the stages running now, outermost first
         self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
         self._started = time.perf_counter()
+        self._sigterm: Any = None  # the SIGTERM handler before this job's, restored when it ends
         self.say(f"run {self.tracker.run_id} in {self.store.root}" + (" (resumed)" if cfg.resume else ""))
 
     def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
+            self._sigterm = signal.signal(signal.SIGTERM, _stop_on_sigterm)
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.bus.close()
-        status = "FINISHED" if exc_type is None else "KILLED" if exc_type is KeyboardInterrupt else "FAILED"
-        self.tracker.end(status)
+        stopped = exc_type is not None and issubclass(exc_type, KeyboardInterrupt)
+        try:  # the runs first: after SIGTERM, `ray job stop` sends SIGKILL within seconds
+            self.tracker.end("FINISHED" if exc_type is None else "KILLED" if stopped else "FAILED")
+            if stopped:
+                self.say(
+                    f"{str(exc) or 'interrupted'}: runs ended KILLED; resume={self.tracker.run_id} continues"
+                )
+        finally:
+            self.bus.close()
+            if self._sigterm is not None:
+                signal.signal(signal.SIGTERM, self._sigterm)
+                self._sigterm = None
 
     @property
     def hub(self) -> str | None:
@@ -143,10 +173,16 @@ class StagedJob:
         without running ``fn``.
         """
         if name in self.state:
-            self.say(f"{name}: done earlier, skipped", stage=name, skipped=True)
-            return self.state[name]
+            changed = self._changed_shards(name)
+            if not changed:
+                self.say(f"{name}: done earlier, skipped", stage=name, skipped=True)
+                return self.state[name]
+            text = f"{name}: done earlier, but its shards {changed} no longer match their markers: runs again"
+            self.say(text, stage=name, changed=changed)
+            del self.state[name]
         self.say(f"{name}: started", stage=name)
         start = time.perf_counter()
+        before = self.store.done_shards()
         with self.tracker.stage(self._run_name(name), params):
             self._open.append(name)
             try:
@@ -160,9 +196,32 @@ class StagedJob:
             self.tracker.log_metrics(metrics_of(result))
         self.state[name] = result
         self._ran.add(name)
+        self._record_shards(name, before)
         self.store.write_json(STATE, self.state)
         self.say(f"{name}: finished in {result['seconds']:.1f} s", stage=name, **metrics_of(result))
         return result
+
+    def _record_shards(self, name: str, before: dict[str, list[int]]) -> None:
+        """Keep in ``shards.json`` which shards stage ``name`` wrote (those done now that were not before)."""
+        wrote = {}
+        for stage, indices in self.store.done_shards().items():
+            new = sorted(set(indices) - set(before.get(stage, ())))
+            if new:
+                wrote[stage] = new
+        if wrote or name in self.shards:
+            self.shards[name] = wrote
+            self.store.write_json(SHARDS, self.shards)
+
+    def _changed_shards(self, name: str) -> list[str]:
+        """The shards stage ``name`` wrote that are no longer done (changed, cut or deleted), as
+        ``"<store stage>/<index>"``; the store warns about each."""
+        wrote = self.shards.get(name, {})
+        return [
+            f"{stage}/{i}"
+            for stage, indices in wrote.items()
+            for i in indices
+            if not self.store.is_done(stage, i)
+        ]
 
     def _run_name(self, name: str) -> str:
         """The MLflow run name of stage ``name``: without the enclosing stage's prefix, ``/`` as ``-``."""
@@ -213,8 +272,12 @@ class StagedJob:
 
 
 def run_job(job: type[StagedJob], parse: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
-    """Parse ``argv`` (default: the command line), run the job to its end; returns the exit status 0."""
+    """Parse ``argv`` (default: the command line), run the job to its end; returns the exit status:
+    0, or 143 (128 + SIGTERM) when it was stopped, its runs ended KILLED."""
     cfg = parse(list(sys.argv[1:] if argv is None else argv))
-    with job(cfg) as running:
-        running.run()
+    try:
+        with job(cfg) as running:
+            running.run()
+    except JobStopped:
+        return 128 + signal.SIGTERM
     return 0

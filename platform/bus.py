@@ -3,12 +3,15 @@
 Keys follow ``ela/<run_id>/<role>/<worker>/<stream>`` (``telemetry_key``). Publishers use congestion
 control DROP, so a slow or absent subscriber costs the publisher nothing: zenoh drops what it cannot
 send. A transport error while publishing is logged once and swallowed; telemetry never fails the work.
+When the bus cannot open (most often: another job's driver holds the hub port), ``open_bus`` says so in
+one line on stderr and the work goes on without telemetry.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -236,10 +239,16 @@ class Bus:
 
 
 class NullBus:
-    """The publish API of ``Bus`` doing nothing, for code paths without telemetry."""
+    """The publish API of ``Bus`` doing nothing, for code paths without telemetry.
+
+    ``reason`` says why there is no bus: "" when telemetry was turned off, else the error.
+    """
 
     published = 0
     failed = 0
+
+    def __init__(self, reason: str = ""):
+        self.reason = reason
 
     def __enter__(self) -> NullBus:
         return self
@@ -263,16 +272,31 @@ class NullBus:
 def open_bus(config: BusConfig | None = None, enabled: bool = True) -> Bus | NullBus:
     """A ``Bus`` for ``config``, or a ``NullBus`` when ``enabled`` is False or the bus cannot open.
 
-    For workers: telemetry never fails the work, so a taken port or a bad endpoint logs a warning
-    and the work goes on without telemetry.
+    Telemetry never fails the work: when the bus cannot open (a taken port, a bad endpoint) one line
+    on stderr says that telemetry is off, why, and what to change; the work goes on without it.
     """
     if not enabled:
         return NullBus()
+    config = config or BusConfig()
     try:
         return Bus(config)
     except (RuntimeError, ValueError) as err:
-        log.warning("telemetry off: %s", err)
-        return NullBus()
+        reason = _why_off(config, err)
+        print(f"ela: telemetry OFF: {reason}", file=sys.stderr, flush=True)
+        return NullBus(reason)
+
+
+def _why_off(config: BusConfig, err: Exception) -> str:
+    """One sentence: why the bus did not open, and what to change."""
+    text = str(err)
+    if "Address already in use" in text or "os error 98" in text:
+        return (
+            f"the bus cannot listen on {', '.join(config.listen)}: the port is taken (another job's driver, "
+            "or another program); this process runs without telemetry. Give it a free port "
+            "(bus.listen=[tcp/127.0.0.1:<port>]) or set telemetry=false"
+        )
+    fix = "check bus.listen and bus.connect, or set telemetry=false"
+    return f"{text}; this process runs without telemetry ({fix})"
 
 
 def _json_default(value: Any) -> Any:

@@ -2,24 +2,29 @@
 ``foxglove.CompressedImage``.
 
 ``McapRecorder`` writes a chunked MCAP file directly at its path; every finished chunk goes to the OS
-at once, so a crash loses at most the chunk in progress. ``Recorder`` records a key expression of the
-bus. ``read_messages`` reads a file cut short by a crash up to its last complete chunk.
+at once, and the chunk in progress is ended at every episode end (an ``.../episode`` message with
+``"event": "end"``) and at least every ``flush_every_s`` seconds, so a crash loses at most those last
+seconds. ``Recorder`` records a key expression of the bus. ``read_messages`` reads a file cut short by a
+crash up to its last complete chunk and warns (:class:`TruncatedRecording`) that it was cut.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import threading
 import time
+import warnings
+import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import EndOfFile
-from mcap.records import Channel, Chunk, Schema
+from mcap.exceptions import EndOfFile, InvalidMagic
+from mcap.records import Channel, Chunk, Footer, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -59,6 +64,13 @@ class RecorderConfig:
     chunk_size: int = 256 * 1024
     # Chunk compression: "zstd", "lz4" or "none" (Foxglove reads all three).
     compression: str = "zstd"
+    # Seconds between writes of the chunk in progress, so a crash loses at most this much of a slow
+    # stream (and a stream that stops is on disk this long after); 0 turns the timer off.
+    flush_every_s: float = 2.0
+
+
+class TruncatedRecording(UserWarning):
+    """An MCAP file that ends before its footer (a crash, or still being written), or is damaged."""
 
 
 def infer_schema(title: str, message: dict) -> dict[str, Any]:
@@ -119,6 +131,14 @@ class McapRecorder:
                 f"RecorderConfig.compression={self.config.compression!r}: "
                 f"expected one of {sorted(_COMPRESSION)}"
             )
+        every = self.config.flush_every_s
+        if (
+            isinstance(every, bool)
+            or not isinstance(every, int | float)
+            or not math.isfinite(every)
+            or every < 0
+        ):
+            raise ValueError(f"RecorderConfig.flush_every_s={every!r}: expected seconds >= 0 (0: no timer)")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _FlushingFile(self.path)
@@ -129,7 +149,15 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._lock = threading.Lock()
         self._closed = False
+        self._unflushed = 0  # messages written since the last flush (maybe in the chunk in progress)
         self.count = 0  # messages written
+        self.flushes = 0  # chunks ended early: by an episode end, the timer or flush()
+        self._stop = threading.Event()
+        if every > 0:  # the thread holds only a weak reference: a recorder nobody closes still goes away
+            thread = threading.Thread(
+                target=_flush_every, args=(weakref.ref(self), self._stop, every), daemon=True
+            )
+            thread.start()
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -155,6 +183,9 @@ class McapRecorder:
             channel_id = self._channel(topic, schema or infer_schema(topic, message))
             self._writer.add_message(channel_id, log_time=log_time, data=data, publish_time=log_time)
             self.count += 1
+            self._unflushed += 1
+            if topic.endswith("/episode") and message.get("event") == "end":
+                self._flush_locked()  # an episode on disk whole, however long the next one runs
 
     def write_json(
         self, topic: str, message: dict, log_time_ns: int | None = None, schema: dict | None = None
@@ -193,19 +224,35 @@ class McapRecorder:
         self._write(topic, message, log_time, IMAGE_SCHEMA)
 
     def flush(self) -> None:
-        """End the chunk in progress and hand it to the OS."""
+        """End the chunk in progress and hand it to the OS (nothing when no message is waiting)."""
         with self._lock:
-            if not self._closed:
-                self._writer.flush()
+            self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        if not self._closed and self._unflushed:
+            self._writer.flush()
+            self._unflushed = 0
+            self.flushes += 1
 
     def close(self) -> None:
         """Write the summary (index, statistics) and close the file; safe to call twice."""
+        self._stop.set()
         with self._lock:
             if self._closed:
                 return
             self._closed = True
             self._writer.finish()
             self._file.close()
+
+
+def _flush_every(ref: weakref.ref, stop: threading.Event, seconds: float) -> None:
+    """The timer thread of a McapRecorder: flush it every ``seconds`` until it is closed or gone."""
+    while not stop.wait(seconds):
+        recorder = ref()
+        if recorder is None:
+            return
+        recorder.flush()
+        del recorder
 
 
 class Recorder:
@@ -287,13 +334,16 @@ class RecordedMessage:
 
 
 class _StrictFile:
-    """A reader that raises EndOfFile on a short read, so a cut record ends the stream cleanly."""
+    """A reader that raises EndOfFile on a short read, so a cut record ends the stream cleanly; ``count``
+    is the bytes read so far."""
 
     def __init__(self, file: IO[bytes]):
         self._file = file
+        self.count = 0
 
     def read(self, n: int) -> bytes:
         data = self._file.read(n)
+        self.count += len(data)
         if len(data) < n:
             raise EndOfFile()
         return data
@@ -302,20 +352,40 @@ class _StrictFile:
 def read_messages(path: str | os.PathLike, topics: list[str] | None = None) -> Iterator[RecordedMessage]:
     """The messages of the MCAP file at ``path`` in file order, optionally only ``topics``.
 
-    A file cut short (a crash, or still being written) yields the messages of its complete chunks and
-    stops without error.
+    A file cut short (a crash, or still being written) or damaged yields the messages of its complete
+    chunks up to the cut, then warns :class:`TruncatedRecording` naming the file, the byte where its
+    readable part ends and the messages read. ValueError naming the file when it is not MCAP at all.
     """
     wanted = set(topics) if topics is not None else None
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
+    good, chunks, n = 0, 0, 0  # the end of the last whole record (bytes), chunks and messages read
     with open(path, "rb") as file:
-        records = StreamReader(_StrictFile(file), emit_chunks=True).records
+        strict = _StrictFile(file)
+        records = StreamReader(strict, emit_chunks=True).records
         while True:
             try:
                 record = next(records)
                 inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
-            except (EndOfFile, StopIteration):
+            except StopIteration:
+                return  # the footer and the closing magic: the file is whole
+            except InvalidMagic as err:
+                raise ValueError(f"{path} is not an MCAP file: {err}") from None
+            except Exception as err:  # EndOfFile: cut; CRC, zstd, struct errors: damaged bytes
+                size = os.fstat(file.fileno()).st_size
+                why = "ends" if isinstance(err, EndOfFile) else f"is damaged ({err or type(err).__name__})"
+                warnings.warn(
+                    TruncatedRecording(
+                        f"MCAP file {path} {why} at byte {good} of {size}, before its footer (a crash, or "
+                        f"still being written): read {n} messages from {chunks} complete chunks"
+                    ),
+                    stacklevel=2,
+                )
                 return
+            good = strict.count
+            chunks += isinstance(record, Chunk)
+            if isinstance(record, Footer):
+                continue
             for rec in inner:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec.name
@@ -323,6 +393,7 @@ def read_messages(path: str | os.PathLike, topics: list[str] | None = None) -> I
                     channels[rec.id] = (rec.topic, rec.schema_id)
                 elif isinstance(rec, McapMessage):
                     topic, schema_id = channels[rec.channel_id]
+                    n += 1
                     if wanted is None or topic in wanted:
                         yield RecordedMessage(
                             topic, rec.log_time, schemas.get(schema_id, ""), json.loads(rec.data)

@@ -7,6 +7,11 @@ way). The manifest of a stage is derived from its markers, so concurrent writers
 shared file, and readers only ever open shards that a marker lists. A retried task finds its
 shard done and skips it.
 
+Integrity is checked, not only recorded: reading a shard compares its size and sha256 with its marker
+(:class:`ShardMismatch` names the shard and both values), and :meth:`RunStore.is_done` counts a shard
+that no longer matches as not done, with a warning, so a resumed task writes it again. Temporary files
+of writers that died mid-write (``.<name>.tmp-<pid>-...``) are removed when a writer next opens the folder.
+
 Everything goes through an fsspec filesystem (``fsspec.core.url_to_fs``), so ``ELA_HOME`` may be
 a local or NFS path, a ``file://`` URI, or shared storage such as ``s3://bucket/ela``.
 """
@@ -16,10 +21,13 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import logging
 import os
 import posixpath
 import re
 import secrets
+import socket
+import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
@@ -37,10 +45,22 @@ _PART = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.=-]*$")  # one path component: no "
 _EXT = re.compile(r"^[A-Za-z0-9]+(\.[A-Za-z0-9]+)*$")  # "jsonl", "pt", "tar.gz"
 _MARKER = re.compile(r"^(\d+)\.json$")
 _CHUNK = 1 << 20  # bytes per write when data is given whole
+# The host part of temporary names: a pid means something only on the host that wrote it (shared NFS).
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+# ".<name>.tmp-<pid>-<host>-<random>"; files of the older ".<name>.tmp-<pid>-<random>" count as this host's.
+_TMP = re.compile(r"^\..+\.tmp-(?P<pid>\d+)-(?:(?P<host>[0-9a-f]{8})-)?[0-9a-f]{8}$")
+_swept: set[str] = set()  # folders this process has cleared of dead writers' temporary files
+_swept_lock = threading.Lock()
+
+log = logging.getLogger(__name__)
 
 
 class StoreError(ValueError):
     """A run id, stage, name or index that the run store cannot use, or a shard that is not there."""
+
+
+class ShardMismatch(StoreError):
+    """A finished shard whose bytes no longer match its marker (edited, cut or replaced after writing)."""
 
 
 def _check_part(kind: str, value: str, part: str) -> None:
@@ -217,25 +237,42 @@ class RunStore:
         if not overwrite and self.is_done(stage, index):
             return final
         chunks = _chunks(data) if isinstance(data, bytes | bytearray | memoryview) else data
+        return self._write_shard(stage, index, chunks, ext)
+
+    def _write_shard(self, stage: str, index: int, chunks: Iterable[bytes], ext: str) -> str:
+        """Write the shard, then its marker (size and sha256 of exactly the bytes written)."""
         name = self._shard_name(index, ext)
         size, sha = self._atomic_write(self._fs_path(stage, name), chunks)
         marker = {"index": index, "name": name, "bytes": size, "sha256": sha, "written_at": _now()}
         self._atomic_write(self._marker(stage, index), [json.dumps(marker).encode()])
-        return final
+        return self.shard_path(stage, index, ext)
 
     def write_jsonl(self, stage: str, index: int, records: Iterable[dict], overwrite: bool = False) -> str:
         """Write ``records`` as one JSON object per line to shard ``index`` of ``stage``; see write_shard."""
         if not overwrite and self.is_done(stage, index):  # skip before touching a (maybe lazy) iterable
             return self.shard_path(stage, index, "jsonl")
-        return self.write_shard(stage, index, _jsonl_lines(stage, index, records), "jsonl", overwrite)
+        return self._write_shard(stage, index, _jsonl_lines(stage, index, records), "jsonl")
 
     def is_done(self, stage: str, index: int) -> bool:
-        """Whether shard ``index`` of ``stage`` has been written completely."""
+        """Whether shard ``index`` of ``stage`` was written completely and still matches its marker.
+
+        A shard whose size or sha256 differs from its marker (edited, cut, replaced, deleted) is not
+        done: a warning names it, and the next ``write_shard`` writes it again.
+        """
         _check_rel("stage", stage)
-        return self.fs.exists(self._marker(stage, _check_index(index)))
+        marker = self._marker_of(stage, _check_index(index), strict=False)
+        if marker is None:
+            return False
+        try:
+            self._check_shard(stage, index, marker)
+        except ShardMismatch as e:
+            log.warning("%s; counted as not done, so it is written again", e)
+            return False
+        return True
 
     def done_indices(self, stage: str) -> list[int]:
-        """The indices of the finished shards of ``stage``, ascending."""
+        """The indices of ``stage``'s shards that have a done marker, ascending (not verified: reading
+        one checks it, :meth:`is_done` verifies it)."""
         folder = self._fs_path(_check_rel("stage", stage), DONE)
         if not self.fs.isdir(folder):
             return []
@@ -243,22 +280,111 @@ class RunStore:
         names = (posixpath.basename(p) for p in self.fs.ls(folder, detail=False))
         return sorted(int(m.group(1)) for m in map(_MARKER.match, names) if m)
 
+    def done_shards(self) -> dict[str, list[int]]:
+        """Every stage of the run that has done markers -> their indices, ascending (not verified)."""
+        self.fs.invalidate_cache(self._root)
+        if not self.fs.isdir(self._root):
+            return {}
+        out: dict[str, list[int]] = {}
+        for path in self.fs.find(self._root):
+            folder, name = posixpath.split(posixpath.relpath(path, self._root))
+            stage, done = posixpath.split(folder)
+            match = _MARKER.match(name)
+            if match and done == DONE and stage:
+                out.setdefault(stage, []).append(int(match.group(1)))
+        return {stage: sorted(indices) for stage, indices in sorted(out.items())}
+
     def manifest(self, stage: str) -> list[dict]:
-        """One entry per finished shard of ``stage`` in index order:
+        """One entry per finished shard of ``stage`` in index order, as its marker records it:
         ``{"index", "path", "bytes", "sha256", "written_at"}`` (``written_at``: ISO 8601 UTC)."""
         out = []
         for index in self.done_indices(stage):
-            marker = json.loads(self.fs.cat_file(self._marker(stage, index)))
-            entry = {k: marker[k] for k in ("index", "bytes", "sha256", "written_at")}
+            marker = self._marker_of(stage, index)
+            entry = {k: marker.get(k) for k in ("index", "bytes", "sha256", "written_at")}
             out.append({**entry, "path": self._url(self._fs_path(stage, marker["name"]))})
         return out
 
     def read_shard(self, stage: str, index: int) -> bytes:
-        """The bytes of finished shard ``index`` of ``stage``; StoreError if it is not done."""
-        if not self.is_done(stage, index):
+        """The bytes of finished shard ``index`` of ``stage``, checked against its marker.
+
+        StoreError if it is not done; :class:`ShardMismatch` (naming the shard, the size and sha256
+        its marker expects, and what the file holds) if it was changed after it was written.
+        """
+        _check_rel("stage", stage)
+        marker = self._marker_of(stage, _check_index(index))
+        if marker is None:
             raise StoreError(f"run {self.run_id}: shard {index} of stage {stage!r} is not done (no marker)")
-        marker = json.loads(self.fs.cat_file(self._marker(stage, index)))
-        return self.fs.cat_file(self._fs_path(stage, marker["name"]))
+        path = self._fs_path(stage, marker["name"])
+        try:
+            data = self.fs.cat_file(path)
+        except FileNotFoundError:
+            raise self._mismatch(stage, index, marker, None, None) from None
+        sha = hashlib.sha256(data).hexdigest()
+        if len(data) != marker["bytes"] or sha != marker["sha256"]:
+            raise self._mismatch(stage, index, marker, len(data), sha)
+        return data
+
+    # -- markers and checks --------------------------------------------------------------------
+
+    def _marker_of(self, stage: str, index: int, strict: bool = True) -> dict | None:
+        """Shard ``index``'s marker, or None when it has none. A marker that is not one (bad JSON, keys
+        missing, a name that is not this shard's) raises ShardMismatch, or with ``strict=False`` warns
+        and reads as None (not done)."""
+        path = self._marker(stage, index)
+        try:
+            raw = self.fs.cat_file(path)
+        except FileNotFoundError:
+            return None
+        try:
+            marker = json.loads(raw)
+        except ValueError:
+            marker = None
+        name = marker.get("name") if isinstance(marker, dict) else None
+        prefix = self._shard_name(index, "x")[:-1]  # "shard-00017."
+        if (
+            isinstance(name, str)
+            and name.startswith(prefix)
+            and _EXT.match(name[len(prefix) :])
+            and isinstance(marker.get("bytes"), int)
+            and isinstance(marker.get("sha256"), str)
+        ):
+            return marker
+        error = ShardMismatch(
+            f"run {self.run_id}: {self._url(path)} is not a done marker of shard {index} of stage {stage!r} "
+            f"(expected JSON with name '{prefix}<ext>', bytes and sha256; found {raw[:120]!r})"
+        )
+        if strict:
+            raise error
+        log.warning("%s; counted as not done, so it is written again", error)
+        return None
+
+    def _check_shard(self, stage: str, index: int, marker: dict) -> None:
+        """ShardMismatch unless the shard's size and sha256 are the marker's (streamed, never held whole)."""
+        path = self._fs_path(stage, marker["name"])
+        try:
+            size = self.fs.size(path)
+        except FileNotFoundError:
+            raise self._mismatch(stage, index, marker, None, None) from None
+        if size != marker["bytes"]:  # cheap: no need to read a shard of the wrong size
+            raise self._mismatch(stage, index, marker, size, None)
+        digest = hashlib.sha256()
+        with self.fs.open(path, "rb") as f:
+            while block := f.read(_CHUNK):
+                digest.update(block)
+        if digest.hexdigest() != marker["sha256"]:
+            raise self._mismatch(stage, index, marker, size, digest.hexdigest())
+
+    def _mismatch(
+        self, stage: str, index: int, marker: dict, size: int | None, sha: str | None
+    ) -> ShardMismatch:
+        shard = self._url(self._fs_path(stage, marker["name"]))
+        found = "no file" if size is None else f"{size} bytes" + (f", sha256 {sha}" if sha else "")
+        return ShardMismatch(
+            f"run {self.run_id}: shard {shard} (stage {stage!r}, index {index}) does not match its marker "
+            f"{self._url(self._marker(stage, index))}: expected {marker['bytes']} bytes, sha256 "
+            f"{marker['sha256']}; found {found}. It was changed after it was written; the stage that "
+            "writes it writes it again (a resumed job reruns that stage)"
+        )
 
     def read_jsonl(self, stage: str, index: int) -> list[dict]:
         """The records of finished JSONL shard ``index`` of ``stage``."""
@@ -278,6 +404,8 @@ def atomic_file(path: str | os.PathLike, fs: AbstractFileSystem | None = None) -
     The block writes to a hidden temporary name in the same folder (created if missing); when it ends
     without an error the file is flushed, fsynced and renamed to ``path`` (replacing an older copy),
     and the folder is fsynced. On any error the temporary file is removed and ``path`` is untouched.
+    A process killed mid-write leaves its temporary file (``.<name>.tmp-<pid>-<host>-<random>``); the
+    first write of this process into that folder removes those whose process is gone (``sweep_temporaries``).
     ``path``: a local path or an fsspec URL (``s3://...``); with ``fs``, a path on that filesystem.
     The one writer of every file that must survive a crash: shards, markers, run state, checkpoints.
     """
@@ -286,8 +414,10 @@ def atomic_file(path: str | os.PathLike, fs: AbstractFileSystem | None = None) -
     path = os.fspath(path)
     local = isinstance(fs, LocalFileSystem)
     folder, name = posixpath.split(path)
-    tmp = posixpath.join(folder, f".{name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    tmp = posixpath.join(folder, f".{name}.tmp-{os.getpid()}-{_HOST}-{secrets.token_hex(4)}")
     fs.makedirs(folder, exist_ok=True)
+    if local:
+        _sweep_once(folder)
     try:
         with _open_tmp(fs, tmp, local) as f:
             yield f
@@ -303,6 +433,50 @@ def atomic_file(path: str | os.PathLike, fs: AbstractFileSystem | None = None) -
         if fs.exists(tmp):
             fs.rm(tmp)
         raise
+
+
+def sweep_temporaries(folder: str | os.PathLike) -> list[str]:
+    """Remove the temporary files that writers of this host left in the local ``folder`` when they died
+    mid-write (their pid is no longer running); returns the names removed. Files of live writers, of
+    other hosts and anything else are left alone."""
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except (FileNotFoundError, NotADirectoryError):
+        return removed
+    for name in names:
+        match = _TMP.match(name)
+        if not match or match["host"] not in (None, _HOST) or _pid_alive(int(match["pid"])):
+            continue
+        try:
+            os.remove(os.path.join(folder, name))
+        except FileNotFoundError:  # another process swept it just now
+            continue
+        removed.append(name)
+    if removed:
+        log.warning("removed %d temporary file(s) of dead writers in %s: %s", len(removed), folder, removed)
+    return removed
+
+
+def _sweep_once(folder: str) -> None:
+    """:func:`sweep_temporaries` the first time this process writes into ``folder`` (one listing each)."""
+    with _swept_lock:
+        if folder in _swept:
+            return
+        _swept.add(folder)
+    sweep_temporaries(folder)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)  # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, under another user
+        return True
+    return True
 
 
 def _open_tmp(fs: AbstractFileSystem, tmp: str, local: bool) -> BinaryIO:

@@ -6,6 +6,14 @@ the vocabulary layout dx, dy, dz m; droll, dpitch, dyaw deg; gripper 1 open / 0 
 or 8 values with the wrist rotation before the gripper), solves IK, steps MuJoCo until the arm
 settles and observes the result. `get_state`/`reset_to` replay any state exactly.
 
+Gymnasium: importing this module registers `ela/Tabletop-v0` (any task: `task=...`, pick_up by
+default), `ela/Tabletop-continuous-v0` (the same with the command as its action space) and one id per
+task, `ela/<TaskClass>-v0` (`ela/PickUp-v0`, `ela/OpenDrawer-v0`, ...). Every id takes the keyword
+arguments of `TabletopEnv`: `gym.make("ela/PickUp-v0", render_mode="rgb_array", continuous=True)`;
+`gym.make("ela.sim.env:ela/PickUp-v0")` imports this module first. The action space is the vocabulary's
+ids (Discrete(50)), or with `continuous=True` the 8-value command as a Box (`COMMAND_LOW`/`COMMAND_HIGH`);
+`step` accepts both, and 7-value commands, whichever space is declared.
+
 With a bus (ela.platform.bus.Bus) it publishes under ela/<run_id>/<role>/<worker>/<stream>:
 joint_state, ee_pose, action (text and delta), frame (PNG) and episode (reset / end events).
 With a recorder (ela.platform.recorder.McapRecorder) the same messages go to an MCAP file.
@@ -28,7 +36,7 @@ from PIL import Image
 from ela.sim.cliprt.actions import Action, Vocabulary
 from ela.sim.tasks import make_task
 from ela.sim.tasks.episode import names_graph
-from ela.sim.world.arm import Arm, EECommand, MoveResult
+from ela.sim.world.arm import MAX_STEP_DEG, MAX_STEP_M, Arm, EECommand, MoveResult
 from ela.sim.world.scene import build_scene
 
 START_DRAWS = 20  # scenes a reset draws (the seed, then seeds derived from it) for one that is not solved yet
@@ -38,6 +46,12 @@ PROPRIO = (
 _STATE = (
     mujoco.mjtState.mjSTATE_INTEGRATION
 )  # everything mj_step reads: time, qpos, qvel, act, warmstart, ctrl...
+# the continuous action space: dx, dy, dz (m), droll, dpitch, dyaw, wrist (deg), gripper (0 closed .. 1 open),
+# bounded by what EECommand accepts (sim/world/arm.py)
+COMMAND_LOW = np.array([-MAX_STEP_M] * 3 + [-MAX_STEP_DEG] * 4 + [0.0], np.float32)
+COMMAND_HIGH = np.array([MAX_STEP_M] * 3 + [MAX_STEP_DEG] * 4 + [1.0], np.float32)
+RENDER_MODES = ["rgb_array"]
+GYM_ENTRY_POINT = "ela.sim.env:TabletopEnv"
 
 
 @dataclass
@@ -51,6 +65,7 @@ class EnvConfig:
     max_steps: int | None = None  # supervisions per episode; None = the task's max_steps
     role: str = "sim"  # telemetry role in the key ela/<run_id>/<role>/<worker>/<stream>
     frame_every: int = 1  # publish / record every n-th frame (0 = no frames)
+    continuous: bool = False  # action_space: the 8-value command Box instead of the vocabulary's ids
 
 
 def encode_png(rgb: np.ndarray) -> bytes:
@@ -63,7 +78,8 @@ def encode_png(rgb: np.ndarray) -> bytes:
 class TabletopEnv(gym.Env):
     """Language-action tabletop manipulation (see the module docstring)."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    # one frame per step, and a step is one arm motion of about 0.07-0.25 s of sim time
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 10}
 
     def __init__(
         self,
@@ -75,12 +91,21 @@ class TabletopEnv(gym.Env):
         worker: str = "env0",
         recorder: Any = None,
         config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        continuous: bool = False,
     ):
         """task: a name in ela.sim.tasks.TASKS; image_size: px of the square observations; depth: add
         a depth image (m); bus: an ela.platform.bus.Bus (or None) for telemetry under run_id/worker;
-        recorder: an ela.platform.recorder.McapRecorder (or None); config: all of these at once
-        (it wins over the keyword arguments)."""
-        self.cfg = config or EnvConfig(task=task, image_size=image_size, depth=depth)
+        recorder: an ela.platform.recorder.McapRecorder (or None); config: the observation settings
+        at once (it wins over task, image_size, depth and continuous); render_mode: None or
+        "rgb_array" (render() returns the frame); continuous: declare the 8-value command Box as the
+        action space instead of the vocabulary's ids."""
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(
+                f"TabletopEnv render_mode={render_mode!r}: expected None or one of {RENDER_MODES}"
+            )
+        self.render_mode = render_mode
+        self.cfg = config or EnvConfig(task=task, image_size=image_size, depth=depth, continuous=continuous)
         self.task = make_task(self.cfg.task)
         self.vocab: Vocabulary = self.task.vocab
         self.bus, self.recorder, self.run_id, self.worker = bus, recorder, run_id, worker
@@ -94,7 +119,10 @@ class TabletopEnv(gym.Env):
         if self.cfg.depth:
             spaces["depth"] = gym.spaces.Box(0.0, np.inf, (n, n), np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
-        self.action_space = gym.spaces.Discrete(len(self.vocab))  # raw 7-element commands are accepted too
+        if self.cfg.continuous:
+            self.action_space = gym.spaces.Box(COMMAND_LOW, COMMAND_HIGH, dtype=np.float32)
+        else:  # step accepts raw commands here too; only the declared space differs
+            self.action_space = gym.spaces.Discrete(len(self.vocab))
         self.scene = None
         self.arm: Arm | None = None
         self.seed_used: int | None = None
@@ -163,7 +191,7 @@ class TabletopEnv(gym.Env):
         if isinstance(action, Action):
             return action, action.delta
         if isinstance(action, (str, bytes, dict)) or not isinstance(action, (Sequence, np.ndarray)):
-            raise ValueError(f"action {action!r}: expected a vocabulary id or a 7-element command")
+            raise ValueError(f"action {action!r}: expected a vocabulary id or a 7- or 8-value command")
         values = [None if v is None else float(v) for v in np.asarray(action, dtype=object).ravel()]
         cmd = EECommand.from_sequence(values)  # validates: NaN, inf, absurd sizes raise here
         vocab_delta = (cmd.dx, cmd.dy, cmd.dz, cmd.droll, cmd.dpitch, cmd.dyaw + cmd.wrist, cmd.gripper)
@@ -188,8 +216,13 @@ class TabletopEnv(gym.Env):
             obs["depth"] = depth.astype(np.float32)
         return obs
 
-    def render(self) -> np.ndarray:
-        """The current RGB frame [H, W, 3] uint8."""
+    def render(self) -> np.ndarray | None:
+        """The current RGB frame [H, W, 3] uint8 with render_mode="rgb_array"; None without a render
+        mode (Gymnasium's contract)."""
+        if self.render_mode is None:
+            return None
+        if self.scene is None:
+            raise RuntimeError("TabletopEnv.render called before reset()")
         return self.scene.render(self.cfg.camera)[0]
 
     def _info(self, success: bool, act: Action | None, delta, result: MoveResult | None = None) -> dict:
@@ -344,3 +377,25 @@ def teleop_episode(env: TabletopEnv, seed: int) -> tuple[list[dict], bool]:
             success = bool(info["success"])
             break
     return steps, success
+
+
+# --- Gymnasium ids ---------------------------------------------------------------------------
+def gym_ids() -> dict[str, dict]:
+    """The Gymnasium ids of ela's envs -> the TabletopEnv keyword arguments each one fixes:
+    ``ela/Tabletop-v0``, ``ela/Tabletop-continuous-v0`` and ``ela/<TaskClass>-v0`` per task in TASKS."""
+    from ela.sim.tasks import TASKS
+
+    ids: dict[str, dict] = {"ela/Tabletop-v0": {}, "ela/Tabletop-continuous-v0": {"continuous": True}}
+    ids.update({f"ela/{cls.__name__}-v0": {"task": name} for name, cls in TASKS.items()})
+    return ids
+
+
+def register_gym_envs() -> list[str]:
+    """Register ``gym_ids()`` with Gymnasium (skipping ids already there); returns the ids."""
+    for env_id, kwargs in gym_ids().items():
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=GYM_ENTRY_POINT, kwargs=kwargs)
+    return list(gym_ids())
+
+
+register_gym_envs()

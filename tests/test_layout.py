@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import ast
 import configparser
+import os
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
+from importlib.metadata import packages_distributions
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 LAYERS = ("platform", "sim", "models", "workers", "orchestration")
 METHODS = ("gst", "prograsp", "cliprt")  # each has a package in every layer but platform (DESIGN.md)
 DATA_SUFFIXES = (".json", ".yaml", ".xml", ".txt")  # pyproject's package-data patterns
@@ -69,8 +74,9 @@ def test_import_platform_from_repo_root_is_the_stdlib():
 
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> zipfile.ZipFile:
-    """Build the wheel offline from a copy of the tree (the repo itself is left untouched)."""
+def wheel_build(tmp_path_factory) -> tuple[Path, str]:
+    """Build the wheel offline from a copy of the tree (the repo itself is left untouched); returns
+    (the wheel, the build's output)."""
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"
     src.mkdir()
@@ -79,13 +85,34 @@ def wheel(tmp_path_factory) -> zipfile.ZipFile:
     for layer in LAYERS:
         shutil.copytree(ROOT / layer, src / layer, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     cmd = [sys.executable, "-m", "build", "--wheel", "--no-isolation", "--skip-dependency-check"]
+    # PYTHONDONTWRITEBYTECODE only makes setuptools say that it skips byte-compiling
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     out = subprocess.run(
-        [*cmd, "--outdir", str(tmp / "dist"), str(src)], capture_output=True, text=True, timeout=300
+        [*cmd, "--outdir", str(tmp / "dist"), str(src)], capture_output=True, text=True, timeout=300, env=env
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    (path,) = (tmp / "dist").glob("ela-*.whl")
-    with zipfile.ZipFile(path) as zf:
+    (path,) = (tmp / "dist").glob("*.whl")
+    return path, out.stdout + out.stderr
+
+
+@pytest.fixture(scope="module")
+def wheel(wheel_build) -> zipfile.ZipFile:
+    with zipfile.ZipFile(wheel_build[0]) as zf:
         yield zf
+
+
+def test_wheel_builds_without_warnings(wheel_build):
+    warnings = [line for line in wheel_build[1].splitlines() if "warn" in line.lower()]
+    assert not warnings, "the build warns (pyproject.toml):\n" + "\n".join(warnings)
+
+
+def test_wheel_is_the_free_distribution_name_with_an_spdx_license(wheel):
+    from ela.orchestration.cli import DISTRIBUTION
+
+    (meta,) = [n for n in wheel.namelist() if n.endswith(".dist-info/METADATA")]
+    fields = dict(line.split(": ", 1) for line in wheel.read(meta).decode().split("\n\n")[0].splitlines())
+    assert fields["Name"] == DISTRIBUTION == PYPROJECT["project"]["name"] == "ela-robotics"
+    assert fields["License-Expression"] == "Apache-2.0"
 
 
 def test_wheel_contains_every_module(wheel):
@@ -109,6 +136,49 @@ def test_wheel_has_the_ela_console_script(wheel):
     parser = configparser.ConfigParser()
     parser.read_string(wheel.read(entry_points).decode())
     assert parser["console_scripts"]["ela"].strip() == "ela.orchestration.cli:main"
+
+
+# ---- every third-party import is a declared dependency, and every dependency is imported ----------
+
+# import names whose distribution packages_distributions() does not name: pin installs pinocchio
+# under cmeel.prefix, and ray vendors psutil (platform/cluster.py)
+IMPORT_DISTRIBUTIONS = {"pinocchio": {"pin"}, "psutil": {"ray"}}
+PAIRED = {"torchvision"}  # declared only to be installed as torch's matching pair (open_clip imports it)
+
+
+def _distribution_name(requirement: str) -> str:
+    return re.split(r"[\s\[<>=!~;]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def third_party_imports() -> dict[str, str]:
+    """Top-level name of every non-stdlib, non-ela import in the layers -> one file importing it."""
+    found: dict[str, str] = {}
+    for rel in layer_files((".py",)):
+        for _, module in imported_modules(rel):
+            top = module.split(".")[0]
+            if top and top != "ela" and top not in sys.stdlib_module_names:
+                found.setdefault(top, rel.as_posix())
+    return found
+
+
+def test_every_imported_package_is_declared_and_every_dependency_imported():
+    project = PYPROJECT["project"]
+    declared = {_distribution_name(r) for r in project["dependencies"]}
+    extras = {_distribution_name(r) for reqs in project["optional-dependencies"].values() for r in reqs}
+    known, where = packages_distributions(), third_party_imports()
+    providers = {
+        top: IMPORT_DISTRIBUTIONS.get(top) or {_distribution_name(d) for d in known.get(top, [])}
+        for top in where
+    }
+    undeclared = {
+        f"{top} ({where[top]})": sorted(dists)
+        for top, dists in providers.items()
+        if not dists & (declared | extras)
+    }
+    assert not undeclared, f"imported but not in pyproject's dependencies: {undeclared}"
+    imported = set().union(*providers.values())
+    unused = sorted(declared - imported - PAIRED)
+    assert not unused, f"declared in pyproject's dependencies but imported nowhere: {unused}"
 
 
 # ---- imports go one way ---------------------------------------------------------------------

@@ -315,10 +315,9 @@ class CliprtStudy(StagedJob):
 
 
 def actions_file(actions: str) -> str:
-    """The actions file the random policy draws from: ``actions`` (the config key), or the shipped one."""
-    from ela.sim.cliprt.actions import DEFAULT_YAML
-
-    return str(Path(actions).expanduser().resolve()) if actions else str(DEFAULT_YAML)
+    """The actions file the random policy draws from: ``actions`` (the config key) as an absolute
+    path, or "" for the shipped one (each evaluator reads its own copy)."""
+    return str(Path(actions).expanduser().resolve()) if actions else ""
 
 
 def _bc_task(

@@ -14,9 +14,11 @@ rasterizer thread costs more hand-off than it saves, and a Ray actor keeps to it
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import threading
+import weakref
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
 if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
@@ -43,17 +45,36 @@ def _gl_context_class():
 
 
 _SHARED = threading.local()  # per thread: (backend, width, height) -> the GL context its renderers share
+_LIVE: weakref.WeakSet[Renderer] = weakref.WeakSet()  # renderers not closed yet (close_all at exit)
+_close_all_registered = False
 
 
 def _shared_gl_context(width: int, height: int):
     """The calling thread's GL context for ``width`` x ``height`` renderers, made on first use and kept
     for the process: llvmpipe spends ~0.15 s on the first MjrContext of every new GL context (about
     half of what building and rendering one sim scene costs), and later ones take ~5 ms."""
+    global _close_all_registered
     contexts = _SHARED.__dict__.setdefault("contexts", {})
     key = (os.environ.get("MUJOCO_GL", "egl").lower(), width, height)  # OSMesa's buffer has a size
     if key not in contexts:
         contexts[key] = _gl_context_class()(width, height)
+        if not _close_all_registered:
+            # after the first context, so after mujoco.egl's own eglTerminate hook: atexit runs hooks
+            # last-in first-out, so the renderers are freed while the EGL display still exists
+            atexit.register(close_all)
+            _close_all_registered = True
     return contexts[key]
+
+
+def close_all() -> None:
+    """Close every renderer still open (registered with atexit). Without it, a renderer that lives to
+    interpreter teardown (held by a long-lived object, e.g. a Ray actor) is freed after the modules'
+    globals are cleared, with the GL library half gone ("Exception ignored in Renderer.__del__")."""
+    for renderer in list(_LIVE):
+        try:
+            renderer.close()
+        except Exception:  # e.g. its context is current in a thread still running: drop it unfreed
+            renderer._con = renderer._gl = None
 
 
 _ALONE_GROUP = 5  # geom group that only the geoms rendered alone are put in, for a moment
@@ -93,6 +114,7 @@ class Renderer:
         self._gl = _shared_gl_context(self.width, self.height)
         self._gl.make_current()
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        _LIVE.add(self)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scn = mujoco.MjvScene(model, maxgeom=self.config.max_geom)
         self.option = mujoco.MjvOption()
@@ -214,11 +236,13 @@ class Renderer:
             with self._gl.as_current():  # free this context's objects, not whichever is current now
                 self._con.free()
             self._con = None
+            _LIVE.discard(self)
         self._gl = None  # the shared context stays for the thread's next renderer
 
     def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # interpreter shutdown: the GL library may be gone already
-            self.close()
+        if getattr(self, "_con", None) is not None:  # at exit, close_all has closed it already
+            with contextlib.suppress(Exception):  # collected in a thread that cannot make its context current
+                self.close()
 
     def __enter__(self) -> Renderer:
         return self

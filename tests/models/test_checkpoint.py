@@ -4,6 +4,7 @@ writer leaves no temporary file; the CLIP-RT and BC policies keep their action v
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +75,9 @@ def test_garbage_half_written_and_old_files_name_the_path(tmp_path):
     half.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
-    for path in (half, garbage):
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    for path in (half, garbage, empty):
         with pytest.raises(CheckpointError, match=rf"{path.name}.*cannot be read"):
             load_checkpoint(path)
     old = tmp_path / "old.pt"
@@ -89,6 +92,33 @@ def test_garbage_half_written_and_old_files_name_the_path(tmp_path):
         load_bc(good)
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_flipped_bytes_in_the_weights_fail_the_digest_naming_the_file(tmp_path):
+    weights = {"w": torch.full((1024,), 1.2345), "b": torch.arange(8)}
+    path = save_checkpoint(tmp_path / "toy.pt", "toy", weights, {"toy": {"n": 3}}, vocabulary=["a", "b"])
+    digest = torch.load(path, weights_only=True)["digest"]
+    assert digest.startswith("sha256:") and load_checkpoint(path, "toy").vocabulary == ["a", "b"]
+    data = bytearray(path.read_bytes())
+    at = data.index(struct.pack("<f", 1.2345) * 64)  # the tensor's bytes are stored as they are
+    data[at + 64 : at + 128] = bytes(b ^ 0xFF for b in data[at + 64 : at + 128])  # 64 flipped bytes
+    flipped = tmp_path / "flipped.pt"
+    flipped.write_bytes(bytes(data))
+    assert torch.load(flipped, weights_only=True)["weights"]["w"][16:32].ne(1.2345).all()  # it does load
+    with pytest.raises(
+        CheckpointError, match=rf"flipped\.pt' does not match its digest: it records '{digest}'"
+    ):
+        load_checkpoint(flipped)
+    # The plain data is covered too: a config changed after writing is refused.
+    payload = torch.load(path, weights_only=True)
+    payload["configs"]["toy"]["n"] = 4
+    torch.save(payload, tmp_path / "edited.pt")
+    with pytest.raises(CheckpointError, match=r"edited\.pt' does not match its digest"):
+        load_checkpoint(tmp_path / "edited.pt")
+    payload["weights"] = {"w": "not a tensor"}
+    torch.save(payload, tmp_path / "odd.pt")
+    with pytest.raises(CheckpointError, match=r"odd\.pt': weights\['w'\] of the wrong type"):
+        load_checkpoint(tmp_path / "odd.pt")
 
 
 def test_writer_leaves_no_temp_file_and_never_a_partial_one(tmp_path):

@@ -1,11 +1,16 @@
 """The staged-job base on a tiny two-stage job, against the real MLflow sqlite store, zenoh and Ray:
-resume skips finished stages, stage runs nest, metric names are cleaned, progress reaches the bus; and
-the three drivers choose the sim-pretrained CLIP the same way."""
+resume skips finished stages, stage runs nest, metric names are cleaned, progress reaches the bus; a
+SIGTERM ends the runs KILLED and a resume continues them; a resume redoes a stage whose shards changed;
+a taken hub port is said on stderr; and the three drivers choose the sim-pretrained CLIP the same way."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +19,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from ela.orchestration.job import JobConfig, StagedJob, metric_name, metrics_of
-from ela.platform.bus import BusConfig
+from ela.platform.bus import Bus, BusConfig
 from ela.platform.config import ConfigError
 from ela.platform.store import RunStore
 
@@ -118,6 +123,135 @@ def test_progress_of_every_stage_reaches_the_bus(ela_home: Path, ray_local) -> N
     assert {"first: started", "second/inner: started", "second: started"} <= set(texts)
     first = next(m for m in messages if m["text"].startswith("first: finished"))
     assert first["stage"] == "first" and first["r_at_1"] == 0.5 and "ok" not in first
+
+
+def test_a_job_whose_hub_port_is_taken_says_on_stderr_that_telemetry_is_off(ela_home, ray_local, capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    hub = BusConfig(listen=[endpoint])
+    with Bus(hub), TinyJob(TinyConfig(telemetry=True, bus=hub)) as job:  # another driver holds the hub
+        results = job.run()
+    assert results["second"]["twice"] == 6  # the work went on
+    err = capsys.readouterr().err
+    assert f"ela: telemetry OFF: the bus cannot listen on {endpoint}: the port is taken" in err
+
+
+# A driver run by `ray job submit`: stage "long" waits for `ray job stop`, unless it is resumed.
+STOPPABLE = r"""
+import sys, time
+from dataclasses import dataclass
+from ela.orchestration.job import JobConfig, StagedJob, run_job
+
+@dataclass
+class StopConfig(JobConfig):
+    experiment: str = "stop"
+    telemetry: bool = False
+
+class StopJob(StagedJob):
+    name = "stop"
+
+    def stages(self):
+        self.stage("first", lambda: {"n": 1})
+        return self.stage("long", self.long)
+
+    def long(self):
+        if self.cfg.resume:
+            return {"resumed": 1}
+        print("in long", self.tracker.run_id, flush=True)
+        time.sleep(300)
+        return {"resumed": 0}
+
+sys.exit(run_job(StopJob, lambda argv: StopConfig(resume=argv[0] if argv else "")))
+"""
+
+
+def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path, ray_local) -> None:
+    env = {**os.environ, "RAY_ADDRESS": ray_local.get_runtime_context().gcs_address}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STOPPABLE], env=env, stdout=subprocess.PIPE, text=True, cwd=ela_home
+    )
+    try:
+        lines = []
+        while not (lines and lines[-1].startswith("in long")):
+            line = proc.stdout.readline()
+            assert line, f"the driver ended before stage long: {lines}"
+            lines.append(line)
+        run_id = lines[-1].split()[-1]
+        proc.send_signal(signal.SIGTERM)  # what `ray job stop` sends
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+    client = MlflowClient()
+    experiment = client.get_experiment_by_name("stop").experiment_id
+
+    def runs() -> tuple[str, dict]:
+        found = client.search_runs([experiment])
+        return client.get_run(run_id).info.status, {
+            r.info.run_name: (r.info.run_id, r.info.status) for r in _children(client, found, run_id).values()
+        }
+
+    status, stages = runs()
+    assert status == "KILLED" and stages["first"][1] == "FINISHED" and stages["long"][1] == "KILLED"
+    killed = stages["long"][0]
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert f"[stop] stopped by SIGTERM: runs ended KILLED; resume={run_id} continues" in out
+
+    again = subprocess.run([sys.executable, "-c", STOPPABLE, run_id], env=env, cwd=ela_home, timeout=120)
+    assert again.returncode == 0
+    status, stages = runs()
+    assert status == "FINISHED" and stages == {"first": stages["first"], "long": (killed, "FINISHED")}
+    assert client.get_run(killed).data.metrics["resumed"] == 1 and len(client.search_runs([experiment])) == 3
+
+
+@dataclass
+class ShardConfig(JobConfig):
+    experiment: str = "shards"
+    telemetry: bool = False
+    fail: bool = False  # stage "read" raises: an interrupted job
+
+
+class ShardJob(StagedJob):
+    """Stage "write" writes two shards; stage "read" adds up what they hold."""
+
+    name = "shards"
+
+    def __init__(self, cfg: ShardConfig):
+        super().__init__(cfg)
+        self.wrote: list[int] = []
+
+    def stages(self) -> dict:
+        self.stage("write", self.write)
+        return self.stage("read", self.read)
+
+    def write(self) -> dict:
+        for index in range(2):
+            if not self.store.is_done("data", index):
+                self.wrote.append(index)
+            self.store.write_jsonl("data", index, [{"index": index, "n": n} for n in range(3)])
+        return {"shards": 2}
+
+    def read(self) -> dict:
+        if self.cfg.fail:
+            raise RuntimeError("interrupted")
+        return {"total": sum(r["n"] for r in self.store.iter_jsonl("data")), "records": 6}
+
+
+def test_a_resume_redoes_the_stage_whose_shards_no_longer_match(ela_home: Path, ray_local, caplog) -> None:
+    with pytest.raises(RuntimeError, match="interrupted"), ShardJob(ShardConfig(fail=True)) as job:
+        job.run()
+    assert job.wrote == [0, 1] and job.store.read_json("shards.json") == {"write": {"data": [0, 1]}}
+    shard = Path(job.store.shard_path("data", 1))
+    shard.write_bytes(shard.read_bytes().split(b"\n", 1)[0] + b"\n")  # cut at a line boundary
+
+    with ShardJob(ShardConfig(resume=job.tracker.run_id)) as again:
+        results = again.run()
+    assert again.wrote == [1]  # the stage ran again and redid only the changed shard
+    assert results == {"total": 6, "records": 6, "seconds": results["seconds"]}
+    assert "shard-00001.jsonl" in caplog.text and "not done" in caplog.text
 
 
 def _driver_parsers():

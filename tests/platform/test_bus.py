@@ -193,13 +193,18 @@ def test_null_bus_has_the_publish_api():
         bus.publish_bytes("anything", b"")
 
 
-def test_open_bus_falls_back_to_null_bus_when_the_port_is_taken(caplog):
+def test_open_bus_says_on_stderr_that_telemetry_is_off_when_the_port_is_taken(capsys):
     endpoint = free_endpoint()
     with Bus(BusConfig(listen=[endpoint])):
         second = open_bus(BusConfig(listen=[endpoint]))
         assert isinstance(second, NullBus)
         second.publish_json("ela/r/a/w/s", {"x": 1})
-    assert "telemetry off" in caplog.text and endpoint.split(":")[-1] in caplog.text
-    assert isinstance(open_bus(enabled=False), NullBus)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("ela: telemetry OFF: the bus cannot listen on " + endpoint)
+    assert "the port is taken" in err[0] and "bus.listen=" in err[0] and "telemetry=false" in err[0]
+    assert "port is taken" in second.reason
+    off = open_bus(enabled=False)
+    assert isinstance(off, NullBus) and off.reason == "" and capsys.readouterr().err == ""
     with open_bus(BusConfig(listen=[free_endpoint()])) as bus:
         assert isinstance(bus, Bus)
+    assert capsys.readouterr().err == ""

@@ -7,6 +7,7 @@ import json
 import socket
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from ela.platform.recorder import (
     McapRecorder,
     Recorder,
     RecorderConfig,
+    TruncatedRecording,
     read_messages,
     topics,
 )
@@ -97,6 +99,12 @@ def test_schemas_are_jsonschema_registered_once_per_topic(tmp_path):
 def test_bad_inputs_are_errors_naming_them(tmp_path):
     with pytest.raises(ValueError, match="compression"):
         McapRecorder(tmp_path / "x.mcap", RecorderConfig(compression="bz2"))
+    for seconds in (-1, float("nan")):
+        with pytest.raises(ValueError, match="flush_every_s"):
+            McapRecorder(tmp_path / "x.mcap", RecorderConfig(flush_every_s=seconds))
+    (tmp_path / "not.mcap").write_bytes(b"PK\x03\x04 a zip file, not a recording")
+    with pytest.raises(ValueError, match=r"not\.mcap is not an MCAP file"):
+        list(read_messages(tmp_path / "not.mcap"))
     with McapRecorder(tmp_path / "y.mcap") as rec:
         with pytest.raises(ValueError, match="bmp"):
             rec.write_image("t", b"", format="bmp")
@@ -123,6 +131,9 @@ def test_truncated_file_reads_exactly_the_complete_chunks(tmp_path, compression)
     ends = chunk_ends(path)
     assert len(ends) > 10
     data = path.read_bytes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a whole file reads without a word
+        assert len(list(read_messages(path))) == n
 
     for fraction in (0.05, 0.3, 0.5, 0.7, 0.71, 0.9, 0.999):
         cut = int(len(data) * fraction)
@@ -130,17 +141,33 @@ def test_truncated_file_reads_exactly_the_complete_chunks(tmp_path, compression)
         cut_path.write_bytes(data[:cut])
         complete = [last for end, last in ends if end <= cut]
         expected = (complete[-1] - T0 + 1) if complete else 0
-        got = [m.data["i"] for m in read_messages(cut_path)]
+        with pytest.warns(TruncatedRecording, match=rf"cut-{fraction}\.mcap ends at byte \d+ of {cut}\b"):
+            got = [m.data["i"] for m in read_messages(cut_path)]
         assert got == list(range(expected)), f"cut at {cut} of {len(data)} bytes"
+    with pytest.warns(TruncatedRecording, match=rf"read {expected} messages from {len(complete)} complete"):
+        assert topics(cut_path) == {"s": expected}
     # A cut at a chunk's exact end keeps that chunk; one byte less loses it.
     end, last = ends[3]
     (tmp_path / "edge.mcap").write_bytes(data[:end])
-    assert len(list(read_messages(tmp_path / "edge.mcap"))) == last - T0 + 1
+    with pytest.warns(TruncatedRecording, match=rf"ends at byte {end} of {end}\b"):
+        assert len(list(read_messages(tmp_path / "edge.mcap"))) == last - T0 + 1
     (tmp_path / "edge1.mcap").write_bytes(data[: end - 1])
-    assert len(list(read_messages(tmp_path / "edge1.mcap"))) == ends[2][1] - T0 + 1
+    with pytest.warns(TruncatedRecording, match=rf"ends at byte \d+ of {end - 1}\b"):
+        assert len(list(read_messages(tmp_path / "edge1.mcap"))) == ends[2][1] - T0 + 1
     for cut in (0, 3, 8, 20):
         (tmp_path / "tiny.mcap").write_bytes(data[:cut])
-        assert list(read_messages(tmp_path / "tiny.mcap")) == []
+        with pytest.warns(TruncatedRecording, match="read 0 messages"):
+            assert list(read_messages(tmp_path / "tiny.mcap")) == []
+    # Damage in the middle (a flipped byte in the sixth chunk) reads the chunks before it and says so.
+    with open(path, "rb") as f:
+        fifth = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)[5]
+    damaged = bytearray(data)
+    damaged[fifth.chunk_start_offset + fifth.chunk_length // 2] ^= 0xFF
+    (tmp_path / "damaged.mcap").write_bytes(bytes(damaged))
+    with pytest.warns(
+        TruncatedRecording, match=rf"damaged.mcap is damaged .* at byte {fifth.chunk_start_offset} "
+    ):
+        assert len(list(read_messages(tmp_path / "damaged.mcap"))) == ends[4][1] - T0 + 1
 
 
 CRASHER = r"""
@@ -156,9 +183,42 @@ os._exit(3)  # a crash: no close, no summary, the chunk in progress is lost
 def test_a_crashed_writer_loses_at_most_the_last_chunk(tmp_path):
     path = tmp_path / "crash.mcap"
     assert subprocess.run([sys.executable, "-c", CRASHER, str(path)]).returncode == 3
-    got = [m.data["i"] for m in read_messages(path)]
+    with pytest.warns(TruncatedRecording, match="crash.mcap ends"):
+        got = [m.data["i"] for m in read_messages(path)]
     per_chunk = 1024 // 60 + 2  # messages of ~60 bytes each that fit one chunk, with slack
     assert got == list(range(len(got))) and 500 - per_chunk <= len(got) < 500
+
+
+# Two slow streams that never fill a chunk (256 KiB by default), then a crash. Episode ends alone
+# (timer off): the first episode and its end survive, the 5 steps of the next are lost. With a 0.3 s
+# timer: everything written 1.5 s before the crash survives.
+SLOW_CRASHER = r"""
+import os, sys, time
+from ela.platform.recorder import McapRecorder, RecorderConfig
+by_episode = McapRecorder(sys.argv[1], RecorderConfig(flush_every_s=0))
+by_timer = McapRecorder(sys.argv[2], RecorderConfig(flush_every_s=0.3))
+for i in range(10):
+    by_episode.write_json("ela/r/sim/w0/joint_state", {"step": i})
+by_episode.write_json("ela/r/sim/w0/episode", {"event": "end", "steps": 10, "success": True})
+for i in range(5):
+    by_episode.write_json("ela/r/sim/w0/joint_state", {"step": i})
+    by_timer.write_json("ela/r/sim/w0/joint_state", {"step": i})
+time.sleep(1.5)
+os._exit(3)
+"""
+
+
+def test_slow_streams_survive_a_crash_up_to_the_last_episode_end_or_timer_flush(tmp_path):
+    by_episode, by_timer = tmp_path / "episode.mcap", tmp_path / "timer.mcap"
+    assert (
+        subprocess.run([sys.executable, "-c", SLOW_CRASHER, str(by_episode), str(by_timer)]).returncode == 3
+    )
+    with pytest.warns(TruncatedRecording, match="read 11 messages from 1 complete chunks"):
+        got = [(m.topic.rsplit("/", 1)[1], m.data) for m in read_messages(by_episode)]
+    assert got[-1] == ("episode", {"event": "end", "steps": 10, "success": True})
+    assert got[:-1] == [("joint_state", {"step": i}) for i in range(10)]
+    with pytest.warns(TruncatedRecording, match="timer.mcap ends"):
+        assert [m.data["step"] for m in read_messages(by_timer)] == list(range(5))
 
 
 PUBLISHER = r"""

@@ -18,7 +18,16 @@ from pathlib import Path
 import fsspec
 import pytest
 
-from ela.platform.store import RunStore, StoreError, atomic_file, check_run_id, list_runs, new_run_id
+from ela.platform import store as store_module
+from ela.platform.store import (
+    RunStore,
+    ShardMismatch,
+    StoreError,
+    atomic_file,
+    check_run_id,
+    list_runs,
+    new_run_id,
+)
 
 STAGE = "silver/iter2"
 
@@ -210,9 +219,67 @@ def test_writer_killed_mid_shard_leaves_no_visible_shard(home):
     assert not store.is_done(STAGE, 17) and store.done_indices(STAGE) == [] and store.manifest(STAGE) == []
     assert not Path(store.shard_path(STAGE, 17)).exists()
     assert list(store.iter_jsonl(STAGE)) == []
-    # the retried task writes it fine
+    # the retried task writes it fine, and its first write into the folder removes the dead writer's
+    # temporary file (256 KiB and more here; a killed checkpoint writer left 28 MB forever)
     store.write_jsonl(STAGE, 17, [{"retry": True}])
     assert store.done_indices(STAGE) == [17] and store.read_jsonl(STAGE, 17) == [{"retry": True}]
+    assert not any(".tmp-" in p.name for p in folder.iterdir())
+
+
+def test_only_temporaries_of_dead_writers_of_this_host_are_swept(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # reaped: its pid names no process now
+    folder = tmp_path / "ckpts"
+    folder.mkdir()
+    stale = folder / f".model.pt.tmp-{dead.pid}-{store_module._HOST}-0badc0de"
+    legacy = folder / f".old.pt.tmp-{dead.pid}-0badc0de"  # the name before the host part
+    live = folder / f".model.pt.tmp-{os.getppid()}-{store_module._HOST}-1badc0de"
+    foreign = folder / f".model.pt.tmp-{dead.pid}-ffffffff-2badc0de"  # a writer on another host
+    other = folder / ".notes.tmp"
+    for path in (stale, legacy, live, foreign, other):
+        path.write_bytes(b"x" * 1000)
+    with atomic_file(folder / "model.pt") as f:
+        f.write(b"weights")
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        ["model.pt", live.name, foreign.name, other.name]
+    )
+
+
+# ---- integrity: shards are checked against their markers ----------------------------------------
+
+
+def test_an_edited_cut_or_missing_shard_is_an_error_naming_it_and_counts_as_not_done(home, caplog):
+    store = RunStore("run-sha")
+    records = [{"i": i, "text": "silver answer"} for i in range(3)]
+    path = Path(store.write_jsonl(STAGE, 4, records))
+    good = path.read_bytes()
+    marker = json.loads((path.parent / "_done" / "00004.json").read_text())
+    cut = good[: good.index(b"\n") + 1]  # cut at a line boundary: still valid JSONL, one record
+    edited = good.replace(b"silver", b"SILVER")  # same size, other bytes
+    for bad in (cut, edited):
+        path.write_bytes(bad)
+        found = rf"{len(bad)} bytes, sha256 {hashlib.sha256(bad).hexdigest()}"
+        expected = rf"expected {marker['bytes']} bytes, sha256 {marker['sha256']}"
+        with pytest.raises(ShardMismatch, match=rf"shard {re.escape(str(path))} .*{expected}; found {found}"):
+            store.read_jsonl(STAGE, 4)
+        with pytest.raises(ShardMismatch, match="shard-00004.jsonl"):
+            list(store.iter_jsonl(STAGE))
+        caplog.clear()
+        assert not store.is_done(STAGE, 4)  # a resumed task redoes it
+        assert "shard-00004.jsonl" in caplog.text and "not done" in caplog.text
+        assert store.write_jsonl(STAGE, 4, records) == str(path)  # written again, not skipped
+        assert path.read_bytes() == good and store.read_jsonl(STAGE, 4) == records and store.is_done(STAGE, 4)
+    path.unlink()
+    with pytest.raises(ShardMismatch, match=r"expected \d+ bytes.*found no file"):
+        store.read_shard(STAGE, 4)
+    assert not store.is_done(STAGE, 4)
+    # A marker that points elsewhere is not a marker: the shard is not done, reading it is refused.
+    (path.parent / "_done" / "00004.json").write_text(json.dumps({**marker, "name": "../../../../x"}))
+    assert not store.is_done(STAGE, 4)
+    with pytest.raises(ShardMismatch, match="is not a done marker of shard 4"):
+        store.read_shard(STAGE, 4)
+    store.write_shard("blobs", 0, b"\x00" * 100, ext="bin")
+    assert store.done_shards() == {STAGE: [4], "blobs": [0]}
 
 
 CONCURRENT_WRITER = textwrap.dedent(

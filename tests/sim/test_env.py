@@ -199,10 +199,95 @@ def test_teleop_episode_gives_image_instruction_supervision_delta(env):
     assert steps[-1]["text"].startswith("raise arm") or steps[-1]["text"] == "close gripper"
 
 
-def test_gymnasium_env_checker_passes():
+# what check_env only warns about: the proprio Box is unbounded, and the command Box is in metres and
+# degrees (what step accepts) rather than normalized to [-1, 1]
+KNOWN_WARNINGS = ("minimum value is -infinity", "maximum value is infinity", "symmetric and normalized")
+
+
+@pytest.mark.parametrize(
+    "env_id, action_space",
+    [("ela/Tabletop-v0", "Discrete"), ("ela/Tabletop-continuous-v0", "Box"), ("ela/PointTo-v0", "Discrete")],
+)
+def test_gymnasium_env_checker_passes_for_each_id_family(env_id, action_space):
+    """gym.make finds the id after importing ela.sim.env; check_env steps it and renders every
+    declared render mode (it remakes the env from its spec with render_mode="rgb_array")."""
+    import warnings
+
+    import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    e = TabletopEnv(task="point_to", image_size=32)
-    with pytest.warns(UserWarning):  # the proprio Box is unbounded, which the checker only warns about
-        check_env(e, skip_render_check=True)
-    e.close()
+    env = gym.make(env_id, image_size=32)
+    try:
+        assert type(env.action_space).__name__ == action_space
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)
+        unexpected = [str(w.message) for w in caught if not any(k in str(w.message) for k in KNOWN_WARNINGS)]
+        assert unexpected == []
+    finally:
+        env.close()
+
+
+def test_every_task_has_a_gymnasium_id():
+    import gymnasium as gym
+
+    from ela.sim.tasks import TASKS
+
+    ids = {f"ela/{cls.__name__}-v0": name for name, cls in TASKS.items()}
+    assert "ela/PickUp-v0" in ids and "ela/OpenDrawer-v0" in ids
+    for env_id, task in ids.items():
+        spec = gym.spec(env_id)
+        assert spec.entry_point == "ela.sim.env:TabletopEnv" and spec.kwargs == {"task": task}
+    assert gym.spec("ela/Tabletop-v0").kwargs == {}
+    assert gym.spec("ela/Tabletop-continuous-v0").kwargs == {"continuous": True}
+
+
+def test_gym_make_imports_the_module_itself():
+    """``module:id`` makes an id in a fresh interpreter that never imported ela."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium as gym; e = gym.make('ela.sim.env:ela/PickUp-v0', image_size=16); "
+        "o, i = e.reset(seed=0); print(i['task'], o['rgb'].shape)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[0] == "pick_up (16, 16, 3)"
+
+
+def test_render_mode_rgb_array_returns_the_observed_frame():
+    import gymnasium as gym
+
+    env = gym.make("ela/OpenDrawer-v0", render_mode="rgb_array", image_size=32)
+    obs, _ = env.reset(seed=3)
+    frame = env.render()
+    assert frame.shape == (32, 32, 3) and frame.dtype == np.uint8
+    np.testing.assert_array_equal(frame, obs["rgb"])
+    env.close()
+    plain = TabletopEnv(task="pick_up", image_size=32)
+    plain.reset(seed=0)
+    assert plain.render() is None  # no render mode: Gymnasium's contract is no frame
+    plain.close()
+    with pytest.raises(ValueError, match="render_mode='human'"):
+        TabletopEnv(render_mode="human")
+
+
+def test_continuous_space_holds_what_step_accepts():
+    """The Box is the 8-value command (m, deg, gripper 0..1): a sample steps, and a value in it moves
+    the arm by its metres."""
+    env = TabletopEnv(task="pick_up", image_size=32, continuous=True)
+    try:
+        assert env.action_space.shape == (8,) and env.action_space.dtype == np.float32
+        np.testing.assert_allclose(env.action_space.high, [0.5, 0.5, 0.5, 180, 180, 180, 180, 1.0])
+        env.action_space.seed(0)
+        env.reset(seed=3)
+        env.step(env.action_space.sample())  # clamped by IK when out of reach, never refused
+        env.reset(seed=3)
+        forward = np.array([0.05, 0, 0, 0, 0, 0, 0, 1.0], np.float32)  # 5 cm forward, gripper open
+        obs, *_ = env.step(forward)
+        assert env.action_space.contains(forward)
+        assert obs["proprio"][6] == pytest.approx(0.55, abs=5e-3)  # TCP x, m
+        assert obs["proprio"][12] == pytest.approx(1.0, abs=1e-3)  # gripper open
+    finally:
+        env.close()

@@ -189,3 +189,33 @@ def test_a_dropped_scene_leaves_the_other_renderers_intact():
     np.testing.assert_array_equal(second.segmentation(), seg_before)
     assert (seg_before >= 0).any()
     second.close()
+
+
+def test_a_renderer_alive_at_exit_is_closed_without_noise():
+    """A renderer held to interpreter teardown by a module cleared after contextlib (as Ray's core
+    worker holds an actor's env) used to end the run with "Exception ignored in Renderer.__del__";
+    the atexit hook closes it while the GL library is whole."""
+    import subprocess
+    import sys
+
+    code = (
+        "import codecs\n"  # imported at startup, so its globals are cleared after contextlib's
+        "from ela.sim.world.scene import build_scene, random_scene_spec\n"
+        "codecs.KEEP = build_scene(random_scene_spec(1, n_objects=(2, 2)), with_arm=False, image_size=32)\n"
+        "print(codecs.KEEP.render()[0].shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "(32, 32, 3)", out.stderr
+    assert "Exception ignored" not in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_close_all_closes_the_open_renderers():
+    from ela.sim.world import render
+
+    scene = build_scene(random_scene_spec(4, n_objects=(2, 2)), with_arm=False, image_size=32)
+    scene.render()
+    renderer = scene.renderer
+    assert renderer in render._LIVE
+    render.close_all()
+    assert renderer not in render._LIVE and renderer._con is None
+    scene.close()  # closing again is a no-op

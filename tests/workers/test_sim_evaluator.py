@@ -123,7 +123,8 @@ def test_the_random_policy_runs_in_the_evaluator_on_the_trials_seeds():
     b = ev.trial("point_to", 0)
     ev.close()
     assert chosen == first and a["steps"] == b["steps"] == len(first) and 1 <= len(first) <= 3
-    assert a["seed"] == 100_000 and first == _draws(RandomPolicy(Vocabulary.default(), 3), 100_000, len(first))
+    assert a["seed"] == 100_000
+    assert first == _draws(RandomPolicy(Vocabulary.default(), 3), 100_000, len(first))  # as outside a trial
 
 
 def test_summary_has_per_task_success_and_family_averages():
@@ -154,5 +155,7 @@ def test_actors_run_trials_in_parallel_with_the_same_results(checkpoint, tmp_pat
     )
     _, bc_metrics = evaluate(str(bc), "bc", _cfg(trials=1, max_steps=2), label="bc")
     assert bc_metrics["trials"] == 1 and bc_metrics["control_hz"] > 0
+    random_trials, _ = evaluate("", "random", _cfg(trials=1, max_steps=2), label="random")  # shipped actions
+    assert [(r["task"], r["seed"]) for r in random_trials] == [("point_to", 100_000)]
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         evaluate(str(tmp_path / "missing.pt"), "cliprt", cfg)

@@ -65,7 +65,7 @@ def load_policy(checkpoint: str, kind: str, device: str = "cpu", seed: int = 0) 
 
     kind: "cliprt" (workers/cliprt/policy.Policy), "bc" (models/cliprt/bc.BCPolicy) or "random"
     (workers/cliprt/policy.RandomPolicy, seeded with ``seed``; ``checkpoint`` is then an actions
-    file in the layout of sim/cliprt/data/actions.yaml)."""
+    file in the layout of sim/cliprt/data/actions.yaml, "" for that shipped one)."""
     if kind == "cliprt":
         from ela.workers.cliprt.policy import Policy
 
@@ -99,9 +99,9 @@ class SimEvaluator:
         worker: str = "eval0",
         record_dir: str | None = None,
     ):
-        """checkpoint: a CLIP-RT (or BC) checkpoint file, or for kind "random" an actions file; kind:
-        one of POLICY_KINDS; bus: where telemetry goes (opened here, inside the actor); record_dir:
-        folder of the MCAP files."""
+        """checkpoint: a CLIP-RT (or BC) checkpoint file, or for kind "random" an actions file ("" =
+        the shipped one); kind: one of POLICY_KINDS; bus: where telemetry goes (opened here, inside
+        the actor); record_dir: folder of the MCAP files."""
         import torch
 
         self.cfg = cfg or EvalConfig()
@@ -224,7 +224,7 @@ def evaluate(
     from ela.workers.fleet import run_fleet
 
     tasks = check_tasks(cfg.tasks)
-    if not Path(checkpoint).is_file():
+    if (checkpoint or kind != "random") and not Path(checkpoint).is_file():  # random: "" = shipped actions
         raise FileNotFoundError(f"{label}: policy checkpoint {checkpoint!r} does not exist")
     pairs = [(task, i) for task in tasks for i in range(cfg.trials)]
     actor_cls = ray.remote(SimEvaluator).options(num_cpus=cfg.cpus_per_actor, num_gpus=cfg.gpus_per_actor)
