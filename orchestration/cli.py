@@ -1,32 +1,83 @@
-"""The ``ela`` command line: one subcommand per module, imported only when it runs."""
+"""The ``ela`` command line: one subcommand per module, imported only when it runs.
+
+``ela --version`` reads the installed distribution's version. The ``--help`` of a config command
+(one that takes ``key=value`` overrides of a config dataclass) lists its presets and keys, read from
+the source without importing the command (orchestration/commands/help_text.py), so it takes a fraction
+of a second instead of the 8-15 s that importing torch and ray costs.
+"""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+from dataclasses import dataclass
 
-# name -> (module under ela.orchestration, one-line help). Each module defines
-# ``configure(parser)`` to add its arguments and ``run(args) -> int``.
-COMMANDS: dict[str, tuple[str, str]] = {
-    "cluster": ("commands.cluster", "start, stop or inspect the local Ray cluster"),
-    "ui": ("commands.ui", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
-    "monitor": ("commands.monitor", "live table of the telemetry streams on the zenoh bus"),
-    "bench": ("bench.command", "speed benchmarks: each prints its figures and the ratio to its baseline"),
-    "teleop": ("cliprt.teleop", "language teleoperation at a prompt: supervisions move the arm"),
-    "collect": ("cliprt.collect", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"),
-    "cliprt": ("cliprt_ablation", "the CLIP-RT ablation study in this process (jobs: ray job submit)"),
-    "pretrain-clip": ("commands.pretrain_clip", "pretrain the tiny CLIP on the sim's image-caption pairs"),
-    "grasp": ("prograsp.grasp", "one interactive PROGrasp episode: answer the robot's questions, it grasps"),
+DISTRIBUTION = "ela-robotics"  # pyproject's [project].name; the import name is ela
+
+
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: its module under ela.orchestration defines ``configure(parser)`` to add its
+    arguments and ``run(args) -> int``."""
+
+    module: str  # under ela.orchestration, e.g. "commands.cluster"
+    help: str  # one line for ``ela --help``
+    config: str = ""  # config commands: "ela.module:Class" of the key=value config (read for --help)
+    presets: str = ""  # the pipeline whose orchestration/<presets>/conf/*.yaml `preset=NAME` picks
+
+
+COMMANDS: dict[str, Command] = {
+    "cluster": Command("commands.cluster", "start, stop or inspect the local Ray cluster"),
+    "ui": Command("commands.ui", "open the MLflow UI on 127.0.0.1 against ela's tracking store"),
+    "monitor": Command("commands.monitor", "live table of the telemetry streams on the zenoh bus"),
+    "bench": Command(
+        "bench.command", "speed benchmarks: each prints its figures and the ratio to its baseline"
+    ),
+    "teleop": Command("cliprt.teleop", "language teleoperation at a prompt: supervisions move the arm"),
+    "collect": Command(
+        "cliprt.collect", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"
+    ),
+    "cliprt": Command(
+        "cliprt_ablation",
+        "the CLIP-RT ablation study in this process (jobs: ray job submit)",
+        config="ela.orchestration.cliprt.config:CliprtAblationConfig",
+        presets="cliprt",
+    ),
+    "pretrain-clip": Command(
+        "commands.pretrain_clip",
+        "pretrain the tiny CLIP on the sim's image-caption pairs",
+        config="ela.orchestration.commands.pretrain_clip:PretrainConfig",
+    ),
+    "grasp": Command(
+        "prograsp.grasp", "one interactive PROGrasp episode: answer the robot's questions, it grasps"
+    ),
 }
+
+
+def version_text() -> str:
+    """``ela <version> (<distribution>)`` of the installed distribution."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"ela {version(DISTRIBUTION)} ({DISTRIBUTION})"
+    except PackageNotFoundError:
+        return f"ela: the {DISTRIBUTION} distribution is not installed (./dev setup in the repo)"
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ela", description="ela: embodied language agents on Ray.")
+    parser.add_argument("-V", "--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (_, help_text) in COMMANDS.items():
-        sub.add_parser(name, help=help_text, add_help=False)
+    for name, command in COMMANDS.items():
+        sub.add_parser(name, help=command.help, add_help=False)
     return parser
+
+
+def _asks_help(args: list[str]) -> bool:
+    """-h or --help among a command's own arguments (not after a ``--``)."""
+    own = args[: args.index("--")] if "--" in args else args
+    return "-h" in own or "--help" in own
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,12 +86,21 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return 0
+    if argv[0] in ("-V", "--version"):
+        print(version_text())
+        return 0
     name = argv[0]
     if name not in COMMANDS:
         parser.error(f"unknown command {name!r}; known: {', '.join(COMMANDS)}")
-    module_name, help_text = COMMANDS[name]
-    module = importlib.import_module(f"ela.orchestration.{module_name}")
-    sub = argparse.ArgumentParser(prog=f"ela {name}", description=help_text)
+    command = COMMANDS[name]
+    module_name = f"ela.orchestration.{command.module}"
+    if command.config and _asks_help(argv[1:]):
+        from ela.orchestration.commands.help_text import command_help
+
+        print(command_help(f"ela {name}", command.help, module_name, command.config, command.presets), end="")
+        return 0
+    module = importlib.import_module(module_name)
+    sub = argparse.ArgumentParser(prog=f"ela {name}", description=command.help)
     module.configure(sub)
     args = sub.parse_args(argv[1:])
     return int(module.run(args) or 0)

@@ -34,7 +34,7 @@ import numpy as np
 from PIL import Image
 
 from ela.sim.cliprt.actions import Action, Vocabulary
-from ela.sim.tasks import make_task
+from ela.sim.tasks import TASKS, make_task
 from ela.sim.tasks.episode import names_graph
 from ela.sim.world.arm import MAX_STEP_DEG, MAX_STEP_M, Arm, EECommand, MoveResult
 from ela.sim.world.scene import build_scene
@@ -383,8 +383,6 @@ def teleop_episode(env: TabletopEnv, seed: int) -> tuple[list[dict], bool]:
 def gym_ids() -> dict[str, dict]:
     """The Gymnasium ids of ela's envs -> the TabletopEnv keyword arguments each one fixes:
     ``ela/Tabletop-v0``, ``ela/Tabletop-continuous-v0`` and ``ela/<TaskClass>-v0`` per task in TASKS."""
-    from ela.sim.tasks import TASKS
-
     ids: dict[str, dict] = {"ela/Tabletop-v0": {}, "ela/Tabletop-continuous-v0": {"continuous": True}}
     ids.update({f"ela/{cls.__name__}-v0": {"task": name} for name, cls in TASKS.items()})
     return ids
@@ -392,10 +390,11 @@ def gym_ids() -> dict[str, dict]:
 
 def register_gym_envs() -> list[str]:
     """Register ``gym_ids()`` with Gymnasium (skipping ids already there); returns the ids."""
-    for env_id, kwargs in gym_ids().items():
+    ids = gym_ids()
+    for env_id, kwargs in ids.items():
         if env_id not in gym.registry:
             gym.register(env_id, entry_point=GYM_ENTRY_POINT, kwargs=kwargs)
-    return list(gym_ids())
+    return list(ids)
 
 
 register_gym_envs()

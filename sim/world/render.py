@@ -75,6 +75,7 @@ def close_all() -> None:
             renderer.close()
         except Exception:  # e.g. its context is current in a thread still running: drop it unfreed
             renderer._con = renderer._gl = None
+            _LIVE.discard(renderer)
 
 
 _ALONE_GROUP = 5  # geom group that only the geoms rendered alone are put in, for a moment
