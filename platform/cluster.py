@@ -1,18 +1,27 @@
 """The local Ray cluster: start, stop and inspect a head on 127.0.0.1, and connect drivers to it.
 
-``up`` runs ``ray start --head`` with token authentication, the dashboard / job API and the Ray
-client server bound to 127.0.0.1 (Ray 2.61's core gRPC servers, GCS and raylet, listen on every
-interface whatever the flags say, and Ray advertises the machine's IP for 127.0.0.1; the token
-guards them), and records what it started in ``<ELA_HOME>/cluster.json``; ``down`` stops exactly
-those processes (never every Ray on the machine, as ``ray stop`` would). ``connect`` is the one
-door for drivers, and ``job_runtime_env`` makes a ``ray job submit --working-dir .`` job write into the
-submitter's ``ELA_HOME`` and MLflow store.
+``up`` runs ``ray start --head`` with token authentication and every Ray server bound to 127.0.0.1,
+and records what it started in ``<ELA_HOME>/cluster.json``; ``down`` stops exactly those processes
+(never every Ray on the machine, as ``ray stop`` would). ``connect`` is the one door for drivers, and
+``job_runtime_env`` makes a ``ray job submit --working-dir .`` job write into the submitter's
+``ELA_HOME`` and MLflow store.
+
+Loopback: on Linux, Ray 2.61 replaces a node address of 127.0.0.1 by the machine's external address
+(``services.resolve_ip_for_localhost``) and its servers then listen there or on every interface, unless
+``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (``ray_constants.ENABLE_RAY_CLUSTER``, read once at ``import ray``)
+makes ``get_node_ip_address`` answer 127.0.0.1. A driver must agree with its cluster: one without the
+variable dials a loopback cluster at the external address and waits for minutes. So this module sets
+it at import (when ``import ray`` has not happened yet and the environment does not say otherwise;
+``ela.orchestration`` imports it first, which covers the ``ela`` command and every driver), and ``up``,
+``connect`` and ``job_runtime_env`` set it to match the cluster's host: 0 for loopback, 1 for any other
+address (a real cluster; a worker node's ``ray start --address`` refuses to run with 0).
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import ipaddress
 import json
 import os
 import re
@@ -24,6 +33,7 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from ela.platform.home import ela_home, local_home
 
@@ -31,6 +41,50 @@ RECORD_NAME = "cluster.json"
 # Unix socket paths must stay under 108 bytes; Ray appends about 62 to the temp dir
 # (``/session_<date>_<time>_<usec>_<pid>/sockets/plasma_store``).
 MAX_TEMP_DIR_CHARS = 40
+# 0: Ray keeps 127.0.0.1 as the node address and binds every server there (see the module docstring).
+RAY_CLUSTER_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+# ---------------------------------------------------------------------------- loopback
+
+
+def is_loopback(host: str) -> bool:
+    """True for ``localhost``, 127.0.0.0/8, ``::1`` and IPv4-mapped ``::ffff:127.0.0.1``."""
+    if host == "localhost":
+        return True
+    try:
+        ip = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        return False
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return (mapped or ip).is_loopback
+
+
+def address_host(address: str) -> str | None:
+    """The host of a Ray address (``host:port``, ``[::1]:port``, ``http://host:port``, ``ray://host:port``);
+    None for ``""``, ``auto`` and ``local``."""
+    if not address or address in ("auto", "local"):
+        return None
+    return urlsplit(address if "://" in address else "//" + address).hostname
+
+
+def ray_host_env(host: str) -> dict[str, str]:
+    """The environment a Ray process needs to keep ``host`` as its node address: ``RAY_CLUSTER_ENV=0`` for
+    a loopback host (every server then listens on 127.0.0.1), 1 otherwise (Linux's default)."""
+    return {RAY_CLUSTER_ENV: "0" if is_loopback(host) else "1"}
+
+
+def use_ray_host(host: str) -> None:
+    """Make this process's Ray (imported already or not) and what it starts keep ``host`` as node address."""
+    os.environ.update(ray_host_env(host))
+    constants = sys.modules.get("ray._private.ray_constants")
+    if constants is not None:  # imported before the variable was set: services.py reads this attribute
+        constants.ENABLE_RAY_CLUSTER = not is_loopback(host)
+
+
+if "ray" not in sys.modules and RAY_CLUSTER_ENV not in os.environ:
+    # Before any ``import ray`` of this process: loopback unless RAY_ADDRESS names another host.
+    os.environ.update(ray_host_env(address_host(os.environ.get("RAY_ADDRESS", "")) or "127.0.0.1"))
 
 
 @dataclass
@@ -40,7 +94,7 @@ class ClusterConfig:
     num_cpus: int | None = None  # CPUs offered to tasks and actors; None = all cores
     port: int = 6379  # GCS port; 0 = pick a free one
     dashboard_port: int = 8265  # dashboard and job-submission HTTP port; 0 = pick a free one
-    host: str = "127.0.0.1"  # node IP and the dashboard's bind address (Ray's gRPC servers bind all)
+    host: str = "127.0.0.1"  # node IP; loopback: every server binds it; else some bind all interfaces
     temp_dir: str | None = None  # Ray's session root; None = <ELA_HOME>/ray, or /tmp/ela-ray-<hash> if long
     object_store_memory_mb: int | None = None  # shared-memory object store in MiB; None = Ray's default
     start_timeout_s: float = 180.0  # how long ``ray start`` may take before it counts as failed, seconds
@@ -57,6 +111,7 @@ class ClusterInfo:
     pids: list[int] = field(default_factory=list)  # the processes ``ray start`` left running
     num_cpus: int | None = None  # CPUs asked for (None = all cores)
     started: bool = True  # False when ``up`` found the cluster already running
+    session_id: int | None = None  # the Unix session ``ray start`` ran in: every daemon it left runs in it
 
 
 # ---------------------------------------------------------------------------- token
@@ -119,14 +174,16 @@ def _psutil():
     return psutil
 
 
-def cluster_processes(temp_dir: str) -> list[Any]:
+def cluster_processes(temp_dir: str | None, session_id: int | None = None) -> list[Any]:
     """The live processes of the cluster rooted at ``temp_dir``: those whose command line names it
-    (gcs_server, raylet, dashboard, monitors) and all their descendants (workers rename themselves
-    ``ray::IDLE`` and lose their arguments). Returns psutil.Process objects."""
+    (gcs_server, raylet, dashboard, monitors), the Ray processes of Unix session ``session_id`` (where
+    ``ray start`` ran; the Ray client server names no directory), and all their descendants (workers
+    rename themselves ``ray::IDLE`` and lose their arguments). Returns psutil.Process objects."""
     psutil = _psutil()
     found: dict[int, Any] = {}
     for proc in psutil.process_iter(["pid", "cmdline"]):
-        if _names(proc.info.get("cmdline") or [], temp_dir):
+        cmdline = proc.info.get("cmdline") or []
+        if (temp_dir and _names(cmdline, temp_dir)) or _in_session(proc.pid, cmdline, session_id):
             found[proc.pid] = proc
             try:
                 for child in proc.children(recursive=True):
@@ -134,6 +191,17 @@ def cluster_processes(temp_dir: str) -> list[Any]:
             except psutil.Error:
                 pass
     return [p for p in found.values() if p.pid != os.getpid()]
+
+
+def _in_session(pid: int, cmdline: list[str], session_id: int | None) -> bool:
+    """True for a Ray process (its command line says ray) in Unix session ``session_id``. A session id is a
+    pid that is not reused while the session has a member; the ray check covers a reuse after that."""
+    if session_id is None or "ray" not in " ".join(cmdline):
+        return False
+    try:
+        return os.getsid(pid) == session_id
+    except OSError:
+        return False
 
 
 def _names(cmdline: list[str], temp_dir: str) -> bool:
@@ -226,11 +294,15 @@ def _start_command(cfg: ClusterConfig, temp_dir: str, port: int, dashboard_port:
     return cmd
 
 
-def _start_env() -> dict[str, str]:
+def _start_env(host: str) -> dict[str, str]:
     env = dict(os.environ)
     # A job's ``python`` entrypoint resolves through the raylet's PATH: make it this interpreter.
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     env["RAY_USAGE_STATS_ENABLED"] = "0"
+    env.update(ray_host_env(host))  # the daemons, workers and job drivers all inherit it
+    # The metrics servers' fixed ports (44217, 44227) would collide with another cluster on this machine.
+    for key in ("AUTOSCALER_METRIC_PORT", "DASHBOARD_METRIC_PORT"):
+        env.setdefault(key, str(free_port(host)))
     return env
 
 
@@ -251,27 +323,31 @@ def up(cfg: ClusterConfig | None = None) -> ClusterInfo:
     port = cfg.port or free_port(cfg.host)
     dashboard_port = cfg.dashboard_port or free_port(cfg.host)
     log_path = home / "ray-start.log"
+    cmd = _start_command(cfg, temp_dir, port, dashboard_port)
+    # A new session keeps the daemons out of the caller's process group and its Ctrl-C, and names them
+    # all: its id is the pid of ``ray start``, and every process that ``ray start`` leaves running is in it.
     with open(log_path, "w") as log:
-        # A new session keeps the daemons out of the caller's process group and its Ctrl-C.
-        proc = subprocess.run(
-            _start_command(cfg, temp_dir, port, dashboard_port),
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            env=_start_env(),
-            timeout=cfg.start_timeout_s,
-            start_new_session=True,
-            check=False,
-        )
-    if proc.returncode != 0:
+        env = _start_env(cfg.host)
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        try:
+            returncode = proc.wait(timeout=cfg.start_timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            returncode = None
+    if returncode != 0:
+        _terminate(cluster_processes(None, proc.pid), grace_s=5.0)  # what it started before failing
         tail = log_path.read_text()[-3000:]
-        raise RuntimeError(f"`ray start` failed with exit code {proc.returncode}; see {log_path}:\n{tail}")
+        what = f"exit code {returncode}" if returncode is not None else f"timeout ({cfg.start_timeout_s} s)"
+        raise RuntimeError(f"`ray start` failed with {what}; see {log_path}:\n{tail}")
     info = ClusterInfo(
         address=f"{cfg.host}:{port}",
         dashboard_url=f"http://{cfg.host}:{dashboard_port}",
         temp_dir=temp_dir,
         session_dir=os.path.realpath(os.path.join(temp_dir, "session_latest")),
-        pids=sorted(p.pid for p in cluster_processes(temp_dir)),
+        pids=sorted(p.pid for p in cluster_processes(temp_dir, proc.pid)),
         num_cpus=cfg.num_cpus,
+        session_id=proc.pid,
     )
     record_path().write_text(json.dumps(asdict(info), indent=2) + "\n")
     return info
@@ -280,13 +356,14 @@ def up(cfg: ClusterConfig | None = None) -> ClusterInfo:
 def down(grace_s: float = 10.0) -> list[int]:
     """Stop the cluster this ELA_HOME recorded, and only it; returns the pids that were stopped.
 
-    Like ``ray stop``: the raylet (with its workers) first, then the other daemons, the GCS last,
-    each SIGTERM then SIGKILL after ``grace_s`` seconds. Other Ray instances on the machine live on.
+    Like ``ray stop``: the raylet (with its workers) first, then the other daemons (the Ray client
+    server among them: it runs in the recorded session), the GCS last, each SIGTERM then SIGKILL after
+    ``grace_s`` seconds. Other Ray instances on the machine live on.
     """
     info = read_record()
     if info is None:
         return []
-    procs = {p.pid: p for p in cluster_processes(info.temp_dir)}
+    procs = {p.pid: p for p in cluster_processes(info.temp_dir, info.session_id)}
     raylets = [p for p in procs.values() if "raylet/raylet" in _cmdline(p)]
     workers = [c for r in raylets for c in _children(r)]
     gcs = [p for p in procs.values() if "gcs_server" in _cmdline(p)]
@@ -317,6 +394,7 @@ def status() -> dict[str, Any] | None:
         return None
     import ray
 
+    use_ray_host(address_host(info.address) or "127.0.0.1")
     ray.init(address=info.address, logging_level="error", log_to_driver=False)
     try:
         nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -344,6 +422,9 @@ def connect(local_ok: bool = False, num_cpus: int | None = None, **init_kwargs: 
     Order: ``RAY_ADDRESS`` (as inside ``ray job submit``), else the cluster ``ela cluster up``
     recorded in ELA_HOME, else, with ``local_ok``, a new in-process local Ray with ``num_cpus``
     on 127.0.0.1 (tests, single-process use); otherwise a RuntimeError saying to run ``ela cluster up``.
+    Ray is told the cluster's host first (:func:`use_ray_host`: a driver that imported ray before ela
+    would dial a loopback cluster at the machine's external address), and an address where nothing
+    accepts connections is a RuntimeError at once, where ``ray.init`` would wait for minutes.
     """
     import ray
 
@@ -361,6 +442,10 @@ def connect(local_ok: bool = False, num_cpus: int | None = None, **init_kwargs: 
         address = info.address if info is not None else None
     if address is not None:
         _require_token()
+        host = address_host(address)
+        if host is not None:
+            use_ray_host(host)
+            _require_listener(address)
         return ray.init(address=address, **init_kwargs)
     if not local_ok:
         raise RuntimeError(
@@ -368,8 +453,26 @@ def connect(local_ok: bool = False, num_cpus: int | None = None, **init_kwargs: 
             "run `ela cluster up` first (or pass local_ok=True for an in-process Ray)"
         )
     ensure_token()
+    use_ray_host("127.0.0.1")
     init_kwargs.setdefault("include_dashboard", False)
     return ray.init(address="local", num_cpus=num_cpus, _node_ip_address="127.0.0.1", **init_kwargs)
+
+
+def _require_listener(address: str, timeout_s: float = 5.0) -> None:
+    """A RuntimeError saying what to do when nothing accepts TCP connections at the Ray ``address``."""
+    parts = urlsplit(address if "://" in address else "//" + address)
+    if parts.hostname is None or parts.port is None:
+        return  # no port to try: leave it to ray.init
+    try:
+        socket.create_connection((parts.hostname, parts.port), timeout=timeout_s).close()
+    except OSError as e:
+        local = is_loopback(parts.hostname)
+        todo = "start the local one with `ela cluster up`" if local else "check that it runs there"
+        raise RuntimeError(
+            f"no Ray cluster accepts connections at {address} ({e.strerror or e}), where ray.init would "
+            f"wait for minutes: {todo}, or set RAY_ADDRESS to a running cluster's GCS host:port "
+            f"(RAY_ADDRESS={os.environ.get('RAY_ADDRESS', '')!r}, ELA_HOME={ela_home()})"
+        ) from e
 
 
 def _require_token() -> None:
@@ -392,7 +495,8 @@ def job_runtime_env(working_dir: str = ".") -> dict[str, Any]:
     """The runtime env for ``ray job submit --working-dir <working_dir> --runtime-env-json``.
 
     ``env_vars`` carry the absolute ``ELA_HOME`` and ``MLFLOW_TRACKING_URI`` so that a job running
-    in an uploaded copy of the working directory writes into the submitter's home and store;
+    in an uploaded copy of the working directory writes into the submitter's home and store, and
+    ``RAY_CLUSTER_ENV`` for the host of the cluster the job goes to (:func:`job_cluster_host`);
     ``excludes`` keep virtualenvs, ``.git``, caches and ELA_HOME itself out of the upload.
     """
     from ela.platform.tracking import tracking_uri
@@ -400,6 +504,7 @@ def job_runtime_env(working_dir: str = ".") -> dict[str, Any]:
     home = ela_home()
     env_vars = {"ELA_HOME": home, "MLFLOW_TRACKING_URI": tracking_uri()}
     env_vars.update({k: os.environ[k] for k in FORWARDED_ENV if os.environ.get(k)})
+    env_vars.update(ray_host_env(job_cluster_host()))
     excludes = list(JOB_EXCLUDES)
     if "://" not in home:
         root = Path(working_dir).resolve()
@@ -410,6 +515,17 @@ def job_runtime_env(working_dir: str = ".") -> dict[str, Any]:
         except ValueError:
             pass  # ELA_HOME lives outside the working dir: nothing to leave out
     return {"env_vars": env_vars, "excludes": excludes}
+
+
+def job_cluster_host() -> str:
+    """The host of the cluster a job of this ELA_HOME goes to: the one ``ela cluster up`` recorded here,
+    else ``RAY_ADDRESS``'s, else 127.0.0.1."""
+    home = ela_home()
+    if "://" not in home and (Path(home) / RECORD_NAME).is_file():
+        info = read_record()
+        if info is not None and address_host(info.address):
+            return str(address_host(info.address))
+    return address_host(os.environ.get("RAY_ADDRESS", "")) or "127.0.0.1"
 
 
 def submit_command(entrypoint: list[str], working_dir: str = ".") -> list[str]:

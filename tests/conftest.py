@@ -14,6 +14,10 @@ TESTS = Path(__file__).resolve().parent
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+# Before any import of ray: RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 keeps this process's Ray, and the clusters
+# and drivers the tests start (they inherit os.environ), on 127.0.0.1.
+import ela.platform.cluster  # noqa: E402, F401, I001
+
 # open_clip (through triton) and Mesa's llvmpipe each bring an LLVM; importing open_clip after MuJoCo
 # has rendered with EGL crashes the process, so every test process loads it first.
 import ela.models.clip.model  # noqa: E402, F401
@@ -47,12 +51,13 @@ def ray_local() -> Iterator[object]:
     import ray
     from ray.job_config import JobConfig
 
-    from ela.platform.cluster import ensure_token
+    from ela.platform.cluster import ensure_token, use_ray_host
 
     if ray.is_initialized():  # some test connected already: reuse, and leave it to its owner
         yield ray
         return
     ensure_token()  # token auth stays on; the token file is created if missing, never printed
+    use_ray_host("127.0.0.1")  # every server on loopback, even if ray was imported before the variable
     test_dirs = sorted({str(p.parent) for p in TESTS.rglob("test_*.py")} | {str(TESTS)})
     ray.init(
         address="local",
