@@ -142,8 +142,9 @@ class PrograspJob(StagedJob):
         metrics in its own nested run."""
         cfg = replace(self.cfg.train, seed=self.cfg.seed + k)
         paths = {m: self.store.path("checkpoints", f"{self.prefix(k)}{m}.pt") for m in MODULES}
-        refs = {m: train_module_task.remote(m, cfg, self.split_path("train"), self.features_path("train"),
-                                            clip, paths[m]) for m in MODULES}  # fmt: skip
+        task = train_module_task.options(num_cpus=cfg.threads)  # the CPUs its torch threads use
+        refs = {m: task.remote(m, cfg, self.split_path("train"), self.features_path("train"), clip, paths[m])
+                for m in MODULES}  # fmt: skip
         out = {}
         for module, ref in refs.items():
             metrics = ray.get(ref)

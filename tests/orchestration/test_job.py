@@ -166,6 +166,7 @@ sys.exit(run_job(StopJob, lambda argv: StopConfig(resume=argv[0] if argv else ""
 """
 
 
+@pytest.mark.slow  # two driver subprocesses
 def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path, ray_local) -> None:
     env = {**os.environ, "RAY_ADDRESS": ray_local.get_runtime_context().gcs_address}
     proc = subprocess.Popen(

@@ -108,6 +108,7 @@ print("LISTEN", " ".join(sorted(ips)))
 """
 
 
+@pytest.mark.slow  # a Ray of its own in a subprocess
 def test_connect_local_ok_starts_an_in_process_ray_on_loopback(tmp_path: Path) -> None:
     env = {**os.environ, "ELA_HOME": str(tmp_path / "home")}
     env.pop("RAY_ADDRESS", None)

@@ -217,6 +217,7 @@ def test_init_checkpoint_starts_from_its_weights_logit_scale_and_bias(tmp_path):
     assert not torch.equal(fresh.state_dict()["clip.text_projection"], saved["clip.text_projection"])
 
 
+@pytest.mark.slow  # the one test that pays Ray Train's start-up (DDP over two workers)
 def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_local, ela_home, tmp_path):
     """Both replicas load the checkpoint (scale 23, bias -3.5, not a fresh model's 10 / -10), train on
     their halves of each global batch, and end with the same weights."""

@@ -64,6 +64,7 @@ def _generate(store: RunStore, checkpoints, kill_after_first: bool = False):
     return report, done_at_kill
 
 
+@pytest.mark.slow  # a fleet with an actor killed mid-run
 def test_a_killed_generator_actor_leaves_the_silver_data_unchanged(ray_local, tmp_path, checkpoints):
     clean = RunStore("gst-clean", home=str(tmp_path))
     report, _ = _generate(clean, checkpoints)

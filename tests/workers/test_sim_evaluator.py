@@ -140,6 +140,7 @@ def test_summary_has_per_task_success_and_family_averages():
     assert TASKS["open_drawer"].family == "novel"
 
 
+@pytest.mark.slow  # closed-loop trials on two actors
 def test_actors_run_trials_in_parallel_with_the_same_results(checkpoint, tmp_path, ray_local):
     bc = save_bc(BCModel(BCConfig(), Vocabulary.default().records()), tmp_path / "bc.pt")
     cfg = _cfg(tasks=["point_to", "open_drawer"], trials=2, max_steps=3)

@@ -68,7 +68,7 @@ class ModuleTrainConfig:
     lr: float = 2e-3  # AdamW learning rate
     weight_decay: float = 0.01  # AdamW weight decay
     seed: int = 0  # initialization and batch order
-    threads: int = 1  # torch threads in the training process
+    threads: int = 1  # torch threads in the training process, and the CPUs its Ray task asks for
 
 
 @dataclass
