@@ -96,3 +96,13 @@ def kill_after_stage(
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     return state_files[0] if state_files else None
+
+
+def interrupt_after(cmd: list[str], env: dict[str, str], home: Path, stage: str, log: Path, timeout: float):
+    """:func:`kill_after_stage`, asserting that ``stage`` finished before the kill (else the driver's log
+    tail is the failure message); returns (the run's state file, its content then)."""
+    state_file = kill_after_stage(cmd, env, home, stage, log, timeout)
+    assert state_file, log.read_text()[-3000:]
+    before = json.loads(state_file.read_text())
+    assert stage in before, log.read_text()[-3000:]
+    return state_file, before

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from jobs import BIN, kill_after_stage
+from jobs import BIN, interrupt_after
 from mlflow.tracking import MlflowClient
 
 from ela.orchestration.gst.findings import CLAIMS
@@ -28,11 +28,9 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
     cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
-    state_file = kill_after_stage(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
-    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
+    state_file, before = interrupt_after(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
     run_id = state_file.parent.name
-    before = json.loads(state_file.read_text())
-    assert "teacher" in before and "iter1/evaluate" not in before
+    assert "iter1/evaluate" not in before
 
     driver = ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false", f"resume={run_id}"]
     log = job_cluster.submit(driver, home, timeout=600)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from jobs import BIN, kill_after_stage
+from jobs import BIN, interrupt_after
 from mlflow.tracking import MlflowClient
 from rich.console import Console
 
@@ -279,11 +279,9 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
     cmd = [str(BIN / "python"), "orchestration/prograsp_eval.py", "preset=smoke", "seeds=2"]
-    state_file = kill_after_stage(cmd, env, home, "train", tmp_path / "first.log", timeout=600)
-    assert state_file, (tmp_path / "first.log").read_text()[-3000:]
+    state_file, before = interrupt_after(cmd, env, home, "train", tmp_path / "first.log", timeout=600)
     run_id = state_file.parent.name
-    before = json.loads(state_file.read_text())
-    assert "train" in before and "online" not in before
+    assert "online" not in before
     vg = Path(before["train"]["vg"])
     trained_at = vg.stat().st_mtime_ns
 
