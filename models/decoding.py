@@ -9,14 +9,15 @@ from dataclasses import dataclass
 import torch
 
 from ela.models.dialog import DialogModel, Memory
+from ela.platform.checks import above, at_least
 
 
 @dataclass
 class SamplingConfig:
-    top_k: int = 7  # sample among the k most likely tokens (§3.4.4)
-    temperature: float = 0.7  # softmax temperature (§3.4.4)
-    max_len: int = 25  # tokens per sequence, EOS included
-    block_ngram: int = 4  # no n-gram twice; 0 turns blocking off
+    top_k: int = at_least(1, default=7)  # sample among the k most likely tokens (§3.4.4)
+    temperature: float = above(0, default=0.7)  # softmax temperature (§3.4.4)
+    max_len: int = at_least(1, default=25)  # tokens per sequence, EOS included
+    block_ngram: int = at_least(0, default=4)  # no n-gram twice; 0 turns blocking off
     use_cache: bool = True  # incremental decoding with the key-value cache
 
 

@@ -364,13 +364,17 @@ def mean_of_seeds(seed_values: Any, *, confidence: float = CONFIDENCE) -> Interv
     return Interval(mean, mean - half, mean + half)
 
 
-def verdict(low: float, high: float, direction: int) -> str:
+def verdict(
+    low: float, high: float, direction: int, p_value: float | None = None, confidence: float = 0.95
+) -> str:
     """``reproduced`` if the interval ``[low, high]`` excludes 0 on the side of ``direction`` (+1: the
     claim says ``a > b``; -1: ``a < b``), ``contradicted`` if it excludes 0 on the other side,
-    ``inconclusive`` if it contains 0."""
+    ``inconclusive`` if it contains 0 or, with ``p_value``, if the test does not reject "no
+    difference" at ``1 - confidence`` (with few units a bootstrap interval can exclude 0 while the
+    exact test's p is large: the two must agree before a verdict takes a side)."""
     if direction not in (1, -1):
         raise ValueError(f"direction: expected +1 (a > b) or -1 (a < b), got {direction!r}")
-    if low > 0 or high < 0:
+    if (low > 0 or high < 0) and (p_value is None or p_value <= 1.0 - confidence):
         return "reproduced" if (low > 0) == (direction > 0) else "contradicted"
     return "inconclusive"
 
@@ -415,8 +419,8 @@ def compare(
 
     Returns:
         ``Finding`` with the mean difference, its interval (paired BCa bootstrap), the p-value, n
-        and the verdict (see ``verdict``). With few units (n below about 20) a bootstrap interval
-        is too narrow and can exclude 0 where the exact p is large: read the two together.
+        and the verdict (see ``verdict``: it takes a side only when the interval and the test agree;
+        with few units a bootstrap interval is too narrow and can exclude 0 where the exact p is large).
     """
     if test not in TESTS:
         raise ValueError(f"test: expected one of {TESTS}, got {test!r}")
@@ -428,7 +432,14 @@ def compare(
     else:
         p_value = (sign_test if test == "sign" else mcnemar_exact)(a, b).p_value
     return Finding(
-        effect, low, high, p_value, diff.size, direction, verdict(low, high, direction), confidence
+        effect,
+        low,
+        high,
+        p_value,
+        diff.size,
+        direction,
+        verdict(low, high, direction, p_value, confidence),
+        confidence,
     )
 
 
@@ -515,7 +526,8 @@ def compare_unpaired(
     effect, low, high = unpaired_bootstrap(a, b, confidence=confidence, n_resamples=n_resamples, seed=seed)
     p_value = unpaired_permutation_test(a, b, n_resamples=n_resamples, seed=seed).p_value
     n = _units(a, "a").size + _units(b, "b").size
-    return Finding(effect, low, high, p_value, n, direction, verdict(low, high, direction), confidence)
+    side = verdict(low, high, direction, p_value, confidence)
+    return Finding(effect, low, high, p_value, n, direction, side, confidence)
 
 
 def compare_seeds(
@@ -557,5 +569,13 @@ def compare_seeds(
     p_value = min(1.0, 2 * (int(far_side) + 1) / (n_resamples + 1))
     n = sum(d.size for d in diffs)
     return Finding(
-        effect, low, high, p_value, n, direction, verdict(low, high, direction), confidence, len(diffs)
+        effect,
+        low,
+        high,
+        p_value,
+        n,
+        direction,
+        verdict(low, high, direction, p_value, confidence),
+        confidence,
+        len(diffs),
     )

@@ -3,15 +3,20 @@
 ``ela --version`` reads the installed distribution's version. The ``--help`` of a config command
 (one that takes ``key=value`` overrides of a config dataclass) lists its presets and keys, read from
 the source without importing the command (orchestration/commands/help_text.py), so it takes a fraction
-of a second instead of the 8-15 s that importing torch and ray costs.
+of a second instead of the 8-15 s that importing torch and ray costs. Every command's --flags also read
+as ``key=value`` (orchestration/commands/key_value.py). ``ela gst``, ``ela prograsp`` and ``ela cliprt``
+submit their job to the local cluster (orchestration/commands/jobs.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import sys
 from dataclasses import dataclass
+
+from ela.orchestration.commands import key_value
 
 DISTRIBUTION = "ela-robotics"  # pyproject's [project].name; the import name is ela
 
@@ -38,9 +43,22 @@ COMMANDS: dict[str, Command] = {
     "collect": Command(
         "cliprt.collect", "scripted CLIP-RT collection over Ray (MCAP + index), then the STD fleet"
     ),
+    "gst": Command(
+        "commands.jobs",
+        "GST (chapter 3) as a job on the local cluster: its log, run id and MLflow link (--local: here)",
+        config="ela.orchestration.gst.config:GSTConfig",
+        presets="gst",
+    ),
+    "prograsp": Command(
+        "commands.jobs",
+        "PROGrasp (chapter 4) as a job on the local cluster: its log, run id and MLflow link (--local: here)",
+        config="ela.orchestration.prograsp.config:PrograspEvalConfig",
+        presets="prograsp",
+    ),
     "cliprt": Command(
-        "cliprt_ablation",
-        "the CLIP-RT ablation study in this process (jobs: ray job submit)",
+        "commands.jobs",
+        "the CLIP-RT ablation (chapter 5) as a job on the local cluster: its log, run id and MLflow link "
+        "(--local: here)",
         config="ela.orchestration.cliprt.config:CliprtAblationConfig",
         presets="cliprt",
     ),
@@ -48,6 +66,12 @@ COMMANDS: dict[str, Command] = {
         "commands.pretrain_clip",
         "pretrain the tiny CLIP on the sim's image-caption pairs",
         config="ela.orchestration.commands.pretrain_clip:PretrainConfig",
+        presets="commands",
+    ),
+    "probe-clip": Command(
+        "commands.probe_clip",
+        "the pretraining report's probes (colour, gripper, CLIP-RT steps) for any CLIP checkpoint",
+        config="ela.orchestration.commands.probe_clip:ProbeClipConfig",
     ),
     "grasp": Command(
         "prograsp.grasp", "one interactive PROGrasp episode: answer the robot's questions, it grasps"
@@ -100,10 +124,20 @@ def main(argv: list[str] | None = None) -> int:
         print(command_help(f"ela {name}", command.help, module_name, command.config, command.presets), end="")
         return 0
     module = importlib.import_module(module_name)
-    sub = argparse.ArgumentParser(prog=f"ela {name}", description=command.help)
+    sub = argparse.ArgumentParser(prog=f"ela {name}", description=command.help, epilog=key_value.NOTE)
+    sub.set_defaults(ela_command=name)  # a module serving several commands (commands.jobs) reads it
     module.configure(sub)
-    args = sub.parse_args(argv[1:])
+    args = sub.parse_args(key_value.as_flags(sub, argv[1:], functools.cache(lambda: _config_keys(command))))
     return int(module.run(args) or 0)
+
+
+def _config_keys(command: Command) -> set[str]:
+    """The top-level keys of a config command's dataclass (none for the others), read from the source."""
+    if not command.config:
+        return set()
+    from ela.orchestration.commands.help_text import config_keys
+
+    return {k.key.split(".")[0] for k in config_keys(command.config)}
 
 
 if __name__ == "__main__":

@@ -326,8 +326,8 @@ class FindingsReport:
             "",
             f"Effect = mean(A - B) over paired evaluation units, with its {CONFIDENCE:.0%} interval (paired "
             "BCa bootstrap; over several seeds, the two-level bootstrap) and the two-sided p of no "
-            "difference. `reproduced`: the interval excludes 0 in the paper's direction; `contradicted`: "
-            "it excludes 0 the other way; `inconclusive`: it contains 0.",
+            "difference. `reproduced`: the interval excludes 0 in the paper's direction and p <= "
+            f"{1 - CONFIDENCE:.2f}; `contradicted`: both say the other way; `inconclusive`: otherwise.",
         ]
         header = ["id", "claim", "paper", "A", "B", "metric", "n", "mean A", "mean B",
                   "A - B [95% CI]", "p", "test", "verdict"]  # fmt: skip

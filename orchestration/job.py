@@ -9,10 +9,16 @@ returns what its ``report`` needs. The base owns the rest:
 - a nested MLflow run per stage; a stage started inside another nests under it and drops the outer
   name (stage ``iter1/student`` inside stage ``iter1`` is the run ``student`` under ``iter1``);
 - resume: each finished stage's result is kept in the run's ``state.json``; started again with
-  ``resume=<run_id>``, the job skips those stages and continues in the same MLflow run;
+  ``resume=<run_id>``, the job skips those stages and continues in the same MLflow run. The run must
+  exist and the config must be the one it started with (``config.json``; orchestration/resume.py names
+  the keys that differ and those a resume may change); a finished run only recomputes its report: no
+  stage runs again (unless its shards changed) and no new one is added;
 - progress: a line on stdout (the job log) and a JSON message on the zenoh bus under
   ``ela/<run_id>/driver/<name>/progress`` for every stage and every fleet shard;
 - metric names: every number a stage returns is logged under its MLflow-legal name (:func:`metric_name`);
+- what a stage's run holds: the params it is given (what makes it what it is: a variant, an iteration, a
+  role), the source tags (platform/tracking.py ``source_tags``), its per-epoch ``history`` as curves, and
+  the checkpoints it wrote into the run directory as artifacts (``checkpoint_artifacts_mb``);
 - the end of the job: the driver's ``report`` on the parent run, then the summary of every stage's time
   (``report/stages.txt``);
 - a clean stop: SIGTERM (what ``ray job stop`` sends) raises :class:`JobStopped` in the driver, so the open
@@ -20,11 +26,13 @@ returns what its ``report`` needs. The base owns the rest:
 - integrity on resume: a finished stage is skipped only while the shards it wrote still match their
   markers (``shards.json`` records which stage wrote which); otherwise it runs again and redoes them.
 
-Entry points stay thin (``orchestration/gst_iter.py``): ``run_job(GSTJob, parse, argv)``.
+Entry points stay thin (``orchestration/gst_iter.py``): ``run_job(GSTJob, parse, argv)``, which turns a
+refused config or resume into one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import sys
@@ -34,9 +42,13 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Self, TypeVar
 
+from mlflow.exceptions import MlflowException
+
+from ela.orchestration.resume import CONFIG, MAY_CHANGE, ResumeError, check_resume
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.platform.checks import at_least
 from ela.platform.cluster import connect
-from ela.platform.config import load_config, preset_path
+from ela.platform.config import load_config, preset_path, to_dict
 from ela.platform.store import RunStore
 from ela.platform.tracking import Tracker
 from ela.workers.fleet import FleetReport, run_fleet
@@ -45,6 +57,7 @@ C = TypeVar("C", bound="JobConfig")
 STATE = "state.json"  # in the run directory: stage name -> its result, written after every stage
 SHARDS = "shards.json"  # in the run directory: stage name -> {store stage: [shard indices it wrote]}
 _ILLEGAL = re.compile(r"[^/\w.\- :]")  # what MLflow refuses in a metric name
+CHECKPOINT_KEYS = ("checkpoint", "backbone")  # result keys naming a checkpoint file the stage wrote
 
 
 @dataclass
@@ -56,7 +69,11 @@ class JobConfig:
     experiment: str = "ela"  # MLflow experiment (each driver names its own)
     bus: BusConfig = field(default_factory=BusConfig)  # the driver's zenoh session, the hub workers join
     telemetry: bool = True  # publish progress on the bus (never blocks the work)
-    seed: int = 0  # the job's seed; every component's seed derives from it
+    seed: int = at_least(0, default=0)  # the job's seed; every component's seed derives from it
+    # checkpoints a stage writes into the run directory are copied into its MLflow run's artifacts
+    # (checkpoints/) up to this size each, in MB (GST's dialog models: 4 MB, the tiny CLIP and CLIP-RT:
+    # about 31 MB; larger ones stay in the run directory only, said in the log); 0: none
+    checkpoint_artifacts_mb: float = at_least(0, default=64.0)
 
 
 def load_job_config(schema: type[C], pipeline: str, argv: Sequence[str]) -> C:
@@ -98,13 +115,21 @@ class StagedJob:
     """
 
     name: ClassVar[str] = "job"  # the log prefix, the run name's prefix and the bus key's worker part
+    # config keys (with their sub-keys) that may differ from the run's on resume=<run_id>
+    resume_may_change: ClassVar[tuple[str, ...]] = MAY_CHANGE
 
     def __init__(self, cfg: JobConfig):
         self.cfg = cfg
+        if cfg.resume:  # before Ray and MLflow: an unknown run or another config is refused, nothing started
+            check_resume(cfg, self.resume_may_change)
         connect(local_ok=True, log_to_driver=False)
         run_name = f"{self.name}-{cfg.preset}"
         self.tracker = Tracker(cfg.experiment, run_id=cfg.resume or None, run_name=run_name)
         self.store = RunStore(self.tracker.run_id)
+        if not cfg.resume:
+            self.store.write_json(CONFIG, to_dict(cfg))  # what a resume must match
+        # a finished run, resumed: the stages are skipped and only the report is made again
+        self.finished = bool(cfg.resume) and self.tracker.resumed_status == "FINISHED"
         self.state: dict[str, Any] = self.store.read_json(STATE, default={}) or {}
         self.shards: dict[str, dict[str, list[int]]] = self.store.read_json(SHARDS, default={}) or {}
         self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
@@ -112,7 +137,10 @@ class StagedJob:
         self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
         self._started = time.perf_counter()
         self._sigterm: Any = None  # the SIGTERM handler before this job's, restored when it ends
-        self.say(f"run {self.tracker.run_id} in {self.store.root}" + (" (resumed)" if cfg.resume else ""))
+        resumed = (
+            " (resumed, finished earlier: only its report is made again)" if self.finished else " (resumed)"
+        )
+        self.say(f"run {self.tracker.run_id} in {self.store.root}" + (resumed if cfg.resume else ""))
 
     def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
@@ -122,8 +150,9 @@ class StagedJob:
     def __exit__(self, exc_type, exc, tb) -> None:
         stopped = exc_type is not None and issubclass(exc_type, KeyboardInterrupt)
         try:  # the runs first: after SIGTERM, `ray job stop` sends SIGKILL within seconds
-            self.tracker.end("FINISHED" if exc_type is None else "KILLED" if stopped else "FAILED")
-            if stopped:
+            ok = exc_type is None or self.finished  # a finished run stays finished
+            self.tracker.end("FINISHED" if ok else "KILLED" if stopped else "FAILED")
+            if stopped and not self.finished:
                 self.say(
                     f"{str(exc) or 'interrupted'}: runs ended KILLED; resume={self.tracker.run_id} continues"
                 )
@@ -167,11 +196,16 @@ class StagedJob:
     def stage(self, name: str, fn: Callable[[], dict], params: dict | None = None) -> dict:
         """Run ``fn`` as the nested MLflow run of stage ``name`` unless an earlier attempt finished it.
 
-        ``fn`` returns a dict (JSON-able); its numbers become the run's metrics and a ``history`` list
-        of per-epoch rows becomes ``train/<key>`` curves (step = the row's ``epoch``). The dict, with
-        ``seconds``, is kept in ``state.json`` under ``name`` and returned; on a resume it is returned
-        without running ``fn``.
+        ``fn`` returns a dict (JSON-able); its numbers become the run's metrics, a ``history`` list of
+        per-epoch rows becomes ``train/<key>`` curves (step = the row's ``epoch``), and the files its
+        ``checkpoint``/``backbone`` name in the run directory become the run's artifacts
+        (:meth:`log_checkpoint`); ``params`` become the run's params. The dict, with ``seconds`` and
+        without ``history``, is kept in ``state.json`` under ``name`` and returned; on a resume it is
+        returned without running ``fn``.
         """
+        if self.finished and name not in self.state:
+            raise ResumeError(f"resume={self.tracker.run_id}: the run finished without a stage {name!r} (ela "
+                              "changed since?); a finished run is not extended: start a new job")  # fmt: skip
         if name in self.state:
             changed = self._changed_shards(name)
             if not changed:
@@ -189,11 +223,8 @@ class StagedJob:
                 result = fn()
             finally:
                 self._open.pop()
-            for row in result.pop("history", []):  # training curves, one step per epoch
-                curve = {f"train/{k}": v for k, v in metrics_of(row).items() if k != "epoch"}
-                self.tracker.log_metrics(curve, step=int(row.get("epoch", 0)))
             result["seconds"] = round(time.perf_counter() - start, 2)
-            self.tracker.log_metrics(metrics_of(result))
+            self._log_result(result)
         self.state[name] = result
         self._ran.add(name)
         self._record_shards(name, before)
@@ -230,10 +261,44 @@ class StagedJob:
             name = name[len(outer) :]
         return name.replace("/", "-")
 
+    def _log_result(self, result: dict) -> None:
+        """Into the active run: ``result``'s ``history`` (popped) as ``train/<key>`` curves, the
+        checkpoints it names as artifacts (:meth:`log_checkpoint`), its numbers as metrics."""
+        for row in result.pop("history", None) or []:  # training curves, one step per epoch
+            curve = {f"train/{k}": v for k, v in metrics_of(row).items() if k != "epoch"}
+            self.tracker.log_metrics(curve, step=int(row.get("epoch", 0)))
+        for key in CHECKPOINT_KEYS:
+            # a copy of a cached file (the sim-pretrained CLIP, pretrained_from) is not this run's work
+            if isinstance(result.get(key), str) and not result.get("pretrained_from"):
+                self.log_checkpoint(result[key])
+        self.tracker.log_metrics(metrics_of(result))
+
+    def log_checkpoint(self, path: str) -> bool:
+        """Copy the checkpoint ``path`` into the active run's artifacts (``checkpoints/``) when it lies in
+        the run directory, no finished stage's result names it (CLIP-RT-Zero's is its pretraining's,
+        logged there) and it is at most ``checkpoint_artifacts_mb``; True when it was copied."""
+        limit, root, real = self.cfg.checkpoint_artifacts_mb, self.store.root, os.path.realpath(path)
+        if limit <= 0 or "://" in root or not os.path.isfile(real):
+            return False
+        root = os.path.realpath(root)
+        earlier = {
+            v for r in self.state.values() if isinstance(r, dict) for v in r.values() if isinstance(v, str)
+        }
+        if os.path.commonpath([root, real]) != root or path in earlier or real in earlier:
+            return False
+        mb = os.path.getsize(real) / 2**20
+        if mb > limit:
+            self.say(f"{os.path.relpath(real, root)}: {mb:.0f} MB, not copied to the MLflow run "
+                     f"(checkpoint_artifacts_mb={limit:g})")  # fmt: skip
+            return False
+        self.tracker.log_file(real, "checkpoints")
+        return True
+
     def log_run(self, name: str, metrics: Mapping[str, Any], params: dict | None = None) -> None:
-        """A nested run ``name`` under the open stage (a module, a method, a split) holding ``metrics``."""
+        """A nested run ``name`` under the open stage (a module, a method, a split) holding ``metrics``
+        (with ``history`` and ``checkpoint`` logged as :meth:`stage` logs a result's) and ``params``."""
         with self.tracker.stage(name, params):
-            self.tracker.log_metrics(metrics_of(metrics))
+            self._log_result(dict(metrics))
 
     def fleet(
         self,
@@ -246,16 +311,28 @@ class StagedJob:
         args: Callable[[int], tuple] = lambda index: (index,),
         unit: str = "shards",
     ) -> FleetReport:
-        """``run_fleet`` of ``shards`` on ``n_actors`` actors, saying ``label: k/n <unit>`` as they end."""
+        """``run_fleet`` of ``shards`` on ``n_actors`` actors: every finished one goes on the bus, and the
+        log says ``label: k/n <unit>`` (with the time left) at each tenth of them and at the last."""
+        start, said = time.monotonic(), [0]
 
         def progress(index: int, result: Any, finished: int, total: int) -> None:
-            self.say(f"{label}: {finished}/{total} {unit}", stage=label, finished=finished, total=total)
+            fields = {"stage": label, "finished": finished, "total": total}
+            tenth = finished * 10 // max(1, total)
+            if finished < total and tenth <= said[0]:
+                key = telemetry_key(self.tracker.run_id, "driver", self.name, "progress")
+                self.bus.publish_json(key, {**fields, "text": f"{label}: {finished}/{total} {unit}"})
+                return
+            said[0] = tenth
+            left = (time.monotonic() - start) / finished * (total - finished)
+            eta = f", about {left / 60:.1f} min left" if finished < total else ""
+            self.say(f"{label}: {finished}/{total} {unit}{eta}", **fields)
 
         return run_fleet(make_actor, method, shards, n_actors, is_done=is_done, args=args, on_result=progress)
 
     def summary(self) -> str:
         """Every finished stage with its seconds (``(earlier)``: done by an earlier attempt), and this
-        attempt's wall time; printed and logged as ``report/stages.txt`` on the parent run."""
+        attempt's wall time; printed and logged as ``report/stages.txt`` on the parent run (a finished
+        run keeps the one of the attempt that finished it)."""
         width = max([len(n) for n in self.state] + [5])
         rows = [
             f"{n:<{width}} {r['seconds']:>9.1f} s" + ("" if n in self._ran else "  (earlier)")
@@ -264,7 +341,8 @@ class StagedJob:
         ]
         wall = time.perf_counter() - self._started
         text = "\n".join([*rows, f"{'this attempt':<{width}} {wall:>9.1f} s"])
-        self.tracker.log_text(text + "\n", "report/stages.txt")
+        if not self.finished:
+            self.tracker.log_text(text + "\n", "report/stages.txt")
         earlier = len(rows) - len(self._ran)
         self.say(f"finished: {len(rows)} stages ({earlier} done earlier), "
                  f"{wall:.1f} s this attempt; run {self.tracker.run_id}", stages=len(rows))  # fmt: skip
@@ -273,11 +351,23 @@ class StagedJob:
 
 def run_job(job: type[StagedJob], parse: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: the command line), run the job to its end; returns the exit status:
-    0, or 143 (128 + SIGTERM) when it was stopped, its runs ended KILLED."""
-    cfg = parse(list(sys.argv[1:] if argv is None else argv))
+    0; 143 (128 + SIGTERM) when it was stopped, its runs ended KILLED; 2 when the config, the resume or
+    the job's setup (ELA_HOME, MLflow, Ray) is refused, said in one line on stderr without a traceback."""
     try:
-        with job(cfg) as running:
+        cfg = parse(list(sys.argv[1:] if argv is None else argv))
+        running = job(cfg)
+    except (ValueError, OSError, MlflowException) as e:  # ConfigError, ResumeError, StoreError, ...
+        return _refused(job, e)
+    try:
+        with running:
             running.run()
     except JobStopped:
         return 128 + signal.SIGTERM
+    except ResumeError as e:  # a finished run that would need a new stage
+        return _refused(job, e)
     return 0
+
+
+def _refused(job: type[StagedJob], error: BaseException) -> int:
+    print(f"[{job.name}] {' '.join(str(error).split())}", file=sys.stderr, flush=True)
+    return 2

@@ -496,13 +496,18 @@ def job_runtime_env(working_dir: str = ".") -> dict[str, Any]:
 
     ``env_vars`` carry the absolute ``ELA_HOME`` and ``MLFLOW_TRACKING_URI`` so that a job running
     in an uploaded copy of the working directory writes into the submitter's home and store, and
-    ``RAY_CLUSTER_ENV`` for the host of the cluster the job goes to (:func:`job_cluster_host`);
-    ``excludes`` keep virtualenvs, ``.git``, caches and ELA_HOME itself out of the upload.
+    ``RAY_CLUSTER_ENV`` for the host of the cluster the job goes to (:func:`job_cluster_host`), and the
+    submitter's git commit (``ELA_GIT_COMMIT``, platform/provenance.py) when known, since ``excludes``
+    keep virtualenvs, ``.git``, caches and ELA_HOME itself out of the upload.
     """
+    from ela.platform.provenance import COMMIT_ENV, git_commit
     from ela.platform.tracking import tracking_uri
 
     home = ela_home()
     env_vars = {"ELA_HOME": home, "MLFLOW_TRACKING_URI": tracking_uri()}
+    commit = git_commit()
+    if commit:  # the job's MLflow runs and recordings say which code made them
+        env_vars[COMMIT_ENV] = commit
     env_vars.update({k: os.environ[k] for k in FORWARDED_ENV if os.environ.get(k)})
     env_vars.update(ray_host_env(job_cluster_host()))
     excludes = list(JOB_EXCLUDES)

@@ -3,7 +3,8 @@
 A component declares a dataclass config beside its code; a driver composes them into one root
 dataclass and calls :func:`load_config` once. Every failure is a :class:`ConfigError` that names
 the dotted key, the value given, the type expected and where the value came from (the preset
-file, or "command line"). The result is a fresh dataclass instance; bad input never half-applies.
+file, or "command line"); so is a value outside the range its field states (platform/checks.py). The
+result is a fresh dataclass instance; bad input never half-applies.
 
     cfg = load_config(GstConfig, preset_path("gst", "smoke"), ["iters=3", "model.name=ViT-B-32"])
 """
@@ -23,6 +24,8 @@ from typing import Any, TypeVar
 import yaml
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+
+from ela.platform.checks import validate
 
 T = TypeVar("T")
 
@@ -246,7 +249,8 @@ def load_config(
     YAML file path or a dict; ``overrides`` are ``key=value`` strings whose values parse as YAML
     (``iters=3``, ``flag=true``, ``tags=[a,b]``; ``key=`` is the empty string). Required fields
     (``omegaconf.MISSING``) must be set by then. Returns a new instance of the schema's class with
-    interpolations resolved. Every failure raises :class:`ConfigError`.
+    interpolations resolved, each value checked against its field's range (platform/checks.py). Every
+    failure raises :class:`ConfigError`.
     """
     cls = schema if isinstance(schema, type) else type(schema)
     if not dataclasses.is_dataclass(cls):
@@ -267,12 +271,17 @@ def load_config(
         _apply(cfg, key, hint, value, COMMAND_LINE)
     try:
         _check_required(cfg, cls, preset)
-        return OmegaConf.to_object(cfg)  # type: ignore[return-value]
+        built = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as e:  # an interpolation that points nowhere
         key = str(getattr(e, "full_key", "") or "")
         raise ConfigError(
             f"config key '{key}' cannot be resolved: {str(e).splitlines()[0]}", key=key
         ) from None
+    except ConfigError:
+        raise
+    except ValueError as e:  # a config's own __post_init__ check (it names its key and value)
+        raise ConfigError(str(e)) from None
+    return validate(built)  # type: ignore[return-value]
 
 
 def _check_required(cfg: DictConfig, cls: type, preset: Any) -> None:

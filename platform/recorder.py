@@ -1,21 +1,24 @@
-"""MCAP recordings of telemetry that Foxglove opens: JSON channels with JSON Schemas, frames as
-``foxglove.CompressedImage``.
+"""MCAP recordings of telemetry that Foxglove opens, written through the Foxglove SDK.
 
-``McapRecorder`` writes a chunked MCAP file directly at its path; every finished chunk goes to the OS
-at once, and the chunk in progress is ended at every episode end (an ``.../episode`` message with
-``"event": "end"``) and at least every ``flush_every_s`` seconds, so a crash loses at most those last
-seconds. ``Recorder`` records a key expression of the bus. ``read_messages`` reads a file cut short by a
-crash up to its last complete chunk and warns (:class:`TruncatedRecording`) that it was cut.
+``McapRecorder`` is a ``FoxgloveSink`` (ela.platform.foxglove_sink) whose context writes a chunked MCAP
+file directly at its path: ela's JSON streams with JSON Schemas named ``ela.<stream>``, frames as
+``foxglove.CompressedImage``, the SDK's well-known messages (frame transforms, scene entities, camera
+calibrations, joint states) in protobuf, and metadata records (``write_metadata``; an ``ela`` record with
+the version and git commit opens every file). Every finished chunk goes to the OS at once, and the chunk
+in progress is ended at every episode end (an ``.../episode`` message with ``"event": "end"``) and at
+least every ``flush_every_s`` seconds, so a crash loses at most those last seconds. ``Recorder`` records
+a key expression of the bus. ``read_messages`` reads a file cut short by a crash up to its last complete
+chunk and warns (:class:`TruncatedRecording`) that it was cut; protobuf messages come back as dicts.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 import os
 import threading
-import time
 import warnings
 import weakref
 from collections.abc import Iterator
@@ -23,37 +26,24 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.records import Channel, Chunk, Footer, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader, breakup_chunk
-from mcap.writer import CompressionType, Writer
 
 from ela.platform.bus import Bus, Message, Subscription
+from ela.platform.foxglove_sink import (  # noqa: F401 - the schema names and helpers callers import from here
+    IMAGE_FORMATS,
+    IMAGE_SCHEMA,
+    IMAGE_SCHEMA_NAME,
+    FoxgloveSink,
+    infer_schema,
+)
+from ela.platform.provenance import provenance
 
-IMAGE_SCHEMA_NAME = "foxglove.CompressedImage"
-# The foxglove.CompressedImage JSON Schema (github.com/foxglove/schemas, schemas/jsonschema).
-IMAGE_SCHEMA: dict[str, Any] = {
-    "title": IMAGE_SCHEMA_NAME,
-    "description": "A compressed image",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-            "description": "Timestamp of image",
-        },
-        "frame_id": {"type": "string", "description": "Frame of reference for the image."},
-        "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
-        "format": {"type": "string", "description": "Image format: jpeg, png or webp"},
-    },
-}
-IMAGE_FORMATS = ("png", "jpeg", "webp")
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_COMPRESSION = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 
 @dataclass
@@ -73,32 +63,8 @@ class TruncatedRecording(UserWarning):
     """An MCAP file that ends before its footer (a crash, or still being written), or is damaged."""
 
 
-def infer_schema(title: str, message: dict) -> dict[str, Any]:
-    """A permissive JSON Schema from the keys and value types of ``message`` (numbers stay numbers)."""
-    return {
-        "title": title,
-        "type": "object",
-        "properties": {key: {"type": _json_type(value)} for key, value in message.items()},
-        "additionalProperties": True,
-    }
-
-
-def _json_type(value: Any) -> str:
-    if isinstance(value, bool):
-        return "boolean"
-    if isinstance(value, int | float):
-        return "number"  # an int key may carry a float later; "number" accepts both
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, list | tuple):
-        return "array"
-    if isinstance(value, dict):
-        return "object"
-    return "null" if value is None else "string"
-
-
 class _FlushingFile:
-    """A file that hands each write to the OS at once (mcap buffers a whole chunk per write)."""
+    """A file that hands each write to the OS at once (the writer hands over a whole chunk per write)."""
 
     def __init__(self, path: Path):
         self._file = open(path, "wb")  # noqa: SIM115 - closed by McapRecorder.close
@@ -107,6 +73,9 @@ class _FlushingFile:
         n = self._file.write(data)
         self._file.flush()
         return n
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._file.seek(offset, whence)
 
     def tell(self) -> int:
         return self._file.tell()
@@ -118,10 +87,9 @@ class _FlushingFile:
         self._file.close()
 
 
-class McapRecorder:
-    """Write JSON messages and compressed frames to the MCAP file at ``path`` (parents created).
-
-    Thread-safe. Each topic gets one channel and one schema, registered at its first message.
+class McapRecorder(FoxgloveSink):
+    """Write JSON messages, compressed frames and Foxglove messages to the MCAP file at ``path`` (parents
+    created). Thread-safe. Each topic gets one channel and one schema, registered at its first message.
     """
 
     def __init__(self, path: str | os.PathLike, config: RecorderConfig | None = None):
@@ -139,18 +107,20 @@ class McapRecorder:
             or every < 0
         ):
             raise ValueError(f"RecorderConfig.flush_every_s={every!r}: expected seconds >= 0 (0: no timer)")
+        super().__init__()
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _FlushingFile(self.path)
-        self._writer = Writer(
-            self._file, chunk_size=self.config.chunk_size, compression=_COMPRESSION[self.config.compression]
+        options = MCAPWriteOptions(
+            compression=_COMPRESSION[self.config.compression],
+            chunk_size=self.config.chunk_size,
+            profile="",
+            compression_threads=0,  # compress in the writing thread: no thread pool per recording
+            disable_seeking=True,  # build each chunk in memory and write it whole: no half chunk on disk
         )
-        self._writer.start(profile="", library="ela")
-        self._channels: dict[str, int] = {}
-        self._lock = threading.Lock()
-        self._closed = False
+        self._writer = foxglove.open_mcap(self._file, context=self._context, writer_options=options)
+        self._writer.write_metadata("ela", provenance())
         self._unflushed = 0  # messages written since the last flush (maybe in the chunk in progress)
-        self.count = 0  # messages written
         self.flushes = 0  # chunks ended early: by an episode end, the timer or flush()
         self._stop = threading.Event()
         if every > 0:  # the thread holds only a weak reference: a recorder nobody closes still goes away
@@ -159,69 +129,23 @@ class McapRecorder:
             )
             thread.start()
 
-    def __enter__(self) -> McapRecorder:
-        return self
+    def __repr__(self) -> str:
+        return f"McapRecorder {self.path}"
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _logged(self, topic: str, payload: Any, log_time_ns: int, message: dict | None) -> None:
+        self._unflushed += 1
+        if message is not None and topic.endswith("/episode") and message.get("event") == "end":
+            self._flush_locked()  # an episode on disk whole, however long the next one runs
 
-    def _channel(self, topic: str, schema: dict[str, Any]) -> int:
-        channel_id = self._channels.get(topic)
-        if channel_id is None:
-            name = str(schema.get("title") or topic)
-            schema_id = self._writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
-            channel_id = self._writer.register_channel(topic, "json", schema_id)
-            self._channels[topic] = channel_id
-        return channel_id
-
-    def _write(self, topic: str, message: dict, log_time_ns: int | None, schema: dict | None) -> None:
-        log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
-        data = json.dumps(message, default=_json_default).encode()
+    def write_metadata(self, name: str, metadata: dict[str, Any]) -> None:
+        """Write an MCAP metadata record ``name`` (values written as strings; None values left out).
+        It ends the chunk in progress, as any record outside a chunk does."""
+        values = {str(k): str(v) for k, v in metadata.items() if v is not None}
         with self._lock:
             if self._closed:
-                raise ValueError(f"McapRecorder {self.path} is closed; cannot write topic {topic!r}")
-            channel_id = self._channel(topic, schema or infer_schema(topic, message))
-            self._writer.add_message(channel_id, log_time=log_time, data=data, publish_time=log_time)
-            self.count += 1
-            self._unflushed += 1
-            if topic.endswith("/episode") and message.get("event") == "end":
-                self._flush_locked()  # an episode on disk whole, however long the next one runs
-
-    def write_json(
-        self, topic: str, message: dict, log_time_ns: int | None = None, schema: dict | None = None
-    ) -> None:
-        """Write ``message`` on ``topic``; log time in ns since the Unix epoch (default: now).
-
-        ``schema`` (a JSON Schema dict) is used at the topic's first message; by default one is inferred.
-        """
-        if not isinstance(message, dict):
-            raise TypeError(
-                f"McapRecorder.write_json on {topic!r}: expected a dict, got {type(message).__name__}"
-            )
-        self._write(topic, message, log_time_ns, schema)
-
-    def write_image(
-        self,
-        topic: str,
-        data: bytes,
-        format: str = "png",
-        log_time_ns: int | None = None,
-        frame_id: str = "camera",
-    ) -> None:
-        """Write an encoded frame (``format`` png, jpeg or webp) as a ``foxglove.CompressedImage``."""
-        fmt = "jpeg" if format == "jpg" else format
-        if fmt not in IMAGE_FORMATS:
-            raise ValueError(
-                f"McapRecorder.write_image on {topic!r}: format={format!r}, expected {IMAGE_FORMATS}"
-            )
-        log_time = time.time_ns() if log_time_ns is None else int(log_time_ns)
-        message = {
-            "timestamp": {"sec": log_time // 10**9, "nsec": log_time % 10**9},
-            "frame_id": frame_id,
-            "data": base64.b64encode(data).decode("ascii"),
-            "format": fmt,
-        }
-        self._write(topic, message, log_time, IMAGE_SCHEMA)
+                raise ValueError(f"{self} is closed; cannot write metadata {name!r}")
+            self._writer.write_metadata(name, values)
+            self._unflushed = 0
 
     def flush(self) -> None:
         """End the chunk in progress and hand it to the OS (nothing when no message is waiting)."""
@@ -237,12 +161,11 @@ class McapRecorder:
     def close(self) -> None:
         """Write the summary (index, statistics) and close the file; safe to call twice."""
         self._stop.set()
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            self._writer.finish()
-            self._file.close()
+        super().close()
+
+    def _close_sinks(self) -> None:
+        self._writer.close()
+        self._file.close()
 
 
 def _flush_every(ref: weakref.ref, stop: threading.Event, seconds: float) -> None:
@@ -319,7 +242,8 @@ class Recorder:
 
 @dataclass
 class RecordedMessage:
-    """One message read back: ``data`` is the decoded JSON; ``image_bytes`` the frame for images."""
+    """One message read back: ``data`` is the decoded JSON, or a protobuf message as a dict (its fields by
+    name, times as ``{"sec", "nsec"}``); ``image_bytes`` the frame for images."""
 
     topic: str
     log_time_ns: int
@@ -330,7 +254,8 @@ class RecordedMessage:
     def image_bytes(self) -> bytes | None:
         if self.schema_name != IMAGE_SCHEMA_NAME:
             return None
-        return base64.b64decode(self.data["data"])
+        data = self.data["data"]
+        return data if isinstance(data, bytes) else base64.b64decode(data)
 
 
 class _StrictFile:
@@ -357,8 +282,8 @@ def read_messages(path: str | os.PathLike, topics: list[str] | None = None) -> I
     readable part ends and the messages read. ValueError naming the file when it is not MCAP at all.
     """
     wanted = set(topics) if topics is not None else None
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, int]] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
     good, chunks, n = 0, 0, 0  # the end of the last whole record (bytes), chunks and messages read
     with open(path, "rb") as file:
         strict = _StrictFile(file)
@@ -388,15 +313,17 @@ def read_messages(path: str | os.PathLike, topics: list[str] | None = None) -> I
                 continue
             for rec in inner:
                 if isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
+                    schemas[rec.id] = rec
                 elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, rec.schema_id)
+                    channels[rec.id] = rec
                 elif isinstance(rec, McapMessage):
-                    topic, schema_id = channels[rec.channel_id]
+                    channel = channels[rec.channel_id]
+                    schema = schemas.get(channel.schema_id)
                     n += 1
-                    if wanted is None or topic in wanted:
+                    if wanted is None or channel.topic in wanted:
+                        data = _decode(channel.message_encoding, schema, rec.data)
                         yield RecordedMessage(
-                            topic, rec.log_time, schemas.get(schema_id, ""), json.loads(rec.data)
+                            channel.topic, rec.log_time, schema.name if schema else "", data
                         )
 
 
@@ -408,7 +335,42 @@ def topics(path: str | os.PathLike) -> dict[str, int]:
     return counts
 
 
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return str(value)
+def _decode(encoding: str, schema: Schema | None, data: bytes) -> dict:
+    """A message's dict: JSON parsed, protobuf decoded with the schema's descriptors."""
+    if encoding != "protobuf":
+        return json.loads(data)
+    if schema is None or schema.encoding != "protobuf":
+        raise ValueError(f"a protobuf message without a protobuf schema ({schema and schema.encoding!r})")
+    message = _protobuf_class(schema.name, schema.data)()
+    message.ParseFromString(data)
+    return _protobuf_dict(message)
+
+
+@functools.cache
+def _protobuf_class(name: str, descriptor_set: bytes) -> type:
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+_TIMES = ("google.protobuf.Timestamp", "google.protobuf.Duration")
+
+
+def _protobuf_dict(message: Any) -> Any:
+    """Every field of ``message`` by name (defaults too), times as Foxglove's ``{"sec", "nsec"}``."""
+    if message.DESCRIPTOR.full_name in _TIMES:
+        return {"sec": message.seconds, "nsec": message.nanos}
+    out = {}
+    for field in message.DESCRIPTOR.fields:
+        value = getattr(message, field.name)
+        is_message = field.message_type is not None
+        # is_repeated replaced label in protobuf 6
+        repeated = field.is_repeated if hasattr(field, "is_repeated") else field.label == field.LABEL_REPEATED
+        if repeated:
+            out[field.name] = [_protobuf_dict(v) if is_message else v for v in value]
+        else:
+            out[field.name] = _protobuf_dict(value) if is_message else value
+    return out

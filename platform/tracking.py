@@ -2,7 +2,9 @@
 
 The store defaults to ``sqlite:///<ELA_HOME>/mlflow.db`` with artifacts under
 ``<ELA_HOME>/mlartifacts``; ``MLFLOW_TRACKING_URI`` overrides it (``ela cluster runtime-env``
-passes it on to jobs). Only drivers use this module: workers return metric dicts.
+passes it on to jobs). Every run, parent and nested, carries the tags of :func:`source_tags` (git
+commit, entry script, source type, ela version). Only drivers use this module: workers return metric
+dicts.
 """
 
 from __future__ import annotations
@@ -24,10 +26,13 @@ from mlflow.tracking import MlflowClient
 from mlflow.utils.validation import MAX_ENTITY_KEY_LENGTH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 
 from ela.platform.home import ela_home
+from ela.platform.provenance import ela_version, entry_point, git_commit
 
 PARENT_TAG = "mlflow.parentRunId"
 RUN_NAME_TAG = "mlflow.runName"
 STAGE_TAG = "ela.stage"  # marks a nested run as a stage, valued with its name
+COMMIT_TAG = "mlflow.source.git.commit"  # what MLflow's UI shows as the run's git commit
+RAY_JOB_ENV = "RAY_JOB_CONFIG_JSON_ENV_VAR"  # set by Ray in the driver of a `ray job submit` job
 
 
 def tracking_uri() -> str:
@@ -44,6 +49,23 @@ def tracking_uri() -> str:
 def artifact_root() -> str:
     """``<ELA_HOME>/mlartifacts``, where experiments this module creates keep their artifacts."""
     return os.path.join(ela_home(), "mlartifacts")
+
+
+def source_tags() -> dict[str, str]:
+    """The tags that say which code made a run: ``mlflow.source.git.commit`` (the commit's hash, with
+    ``ela.git.dirty`` "true" when the tree differed from it; both absent when the commit is unknown),
+    ``mlflow.source.name`` (the entry script, platform/provenance.py ``entry_point``),
+    ``mlflow.source.type`` (JOB in a ``ray job submit`` driver, else LOCAL) and ``ela.version``."""
+    tags = {
+        "mlflow.source.name": entry_point(),
+        "mlflow.source.type": "JOB" if RAY_JOB_ENV in os.environ else "LOCAL",
+        "ela.version": ela_version(),
+    }
+    commit = git_commit()
+    if commit:
+        tags[COMMIT_TAG] = commit.removesuffix("-dirty")
+        tags["ela.git.dirty"] = str(commit.endswith("-dirty")).lower()
+    return tags
 
 
 def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
@@ -94,7 +116,9 @@ class Tracker:
     """A job's parent MLflow run, its nested stage runs, and what they log.
 
     ``Tracker(experiment)`` starts a new parent run; ``Tracker(experiment, run_id=...)`` continues
-    that run (a resumed job). ``log_*`` write to the innermost open stage, else to the parent.
+    that run (a resumed job; ValueError naming the store if it holds no such run). ``log_*`` write to
+    the innermost open stage, else to the parent. Every run it starts carries :func:`source_tags`; a
+    continued run keeps those it has (the commit it started at) and gains those it lacks.
     """
 
     def __init__(
@@ -107,14 +131,24 @@ class Tracker:
         self.uri = tracking_uri()
         self.client = MlflowClient(tracking_uri=self.uri)
         self.experiment_id = self._experiment_id(experiment)
+        self.resumed_status: str | None = None  # the status a continued run had (FINISHED, KILLED, ...)
+        self.source = source_tags()
         if run_id is None:
-            run = self.client.create_run(self.experiment_id, run_name=run_name, tags=tags or {})
+            run = self.client.create_run(
+                self.experiment_id, run_name=run_name, tags={**self.source, **(tags or {})}
+            )
         else:
-            run = self.client.get_run(run_id)  # raises naming the id when unknown
+            try:
+                run = self.client.get_run(run_id)
+            except mlflow.exceptions.MlflowException as e:
+                raise ValueError(f"run {run_id} is not in the MLflow store {self.uri}: {e.message}") from None
+            status = run.info.status
+            self.resumed_status = RunStatus.to_string(status) if isinstance(status, int) else status
             if run.info.experiment_id != self.experiment_id:
                 found = run.info.experiment_id
                 raise ValueError(f"run {run_id} belongs to experiment {found}, not {experiment!r}")
             self.client.update_run(run_id, status="RUNNING")
+            self._tag_missing(run)
             if tags:
                 self.client.log_batch(run_id, tags=[RunTag(k, str(v)) for k, v in tags.items()])
         self.run_id: str = run.info.run_id
@@ -132,6 +166,12 @@ class Tracker:
             return self.client.create_experiment(name, artifact_location=location)
         except mlflow.exceptions.MlflowException:  # another driver created it just now
             return self.client.get_experiment_by_name(name).experiment_id
+
+    def _tag_missing(self, run: Any) -> None:
+        """Add the source tags a continued run lacks (one from before they existed); keep the others."""
+        missing = [RunTag(k, v) for k, v in self.source.items() if k not in run.data.tags]
+        if missing:
+            self.client.log_batch(run.info.run_id, tags=missing)
 
     # -------------------------------------------------------------- stages
 
@@ -162,14 +202,17 @@ class Tracker:
     def stage(self, name: str, params: dict[str, Any] | None = None) -> Iterator[Stage]:
         """A nested run for one stage; continues an unfinished one of that name under the same parent.
 
-        Ends FINISHED, or FAILED (KILLED on Ctrl-C) when the block raises.
+        ``params`` (flattened, see :meth:`log_params`) say what makes this stage what it is (a variant,
+        an iteration, a role); the run carries the source tags. Ends FINISHED, or FAILED (KILLED on
+        Ctrl-C) when the block raises.
         """
         previous = self.find_stage(name)
         if previous is not None and previous.info.status != "FINISHED":
             run_id, resumed = previous.info.run_id, True
             self.client.update_run(run_id, status="RUNNING")
+            self._tag_missing(previous)
         else:
-            tags = {PARENT_TAG: self.active_run_id, STAGE_TAG: name}
+            tags = {**self.source, PARENT_TAG: self.active_run_id, STAGE_TAG: name}
             run = self.client.create_run(self.experiment_id, run_name=name, tags=tags)
             run_id, resumed = run.info.run_id, False
         stage = Stage(name=name, run_id=run_id, resumed=resumed)

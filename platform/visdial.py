@@ -10,8 +10,8 @@ The official layout::
 
 Dense annotations are a list of ``{"image_id", "round_id" (1-based), "gt_relevance" [100]}`` (the
 train sample names the list ``relevance``; both are read). The test split leaves ``answer`` and
-``gt_index`` out of a dialog's last round. A malformed file raises :class:`VisDialFormatError`
-naming the file, the dialog and the field.
+``gt_index`` out of a dialog's last round. A malformed file (not UTF-8, not JSON, a field of the
+wrong type or out of range) raises :class:`VisDialFormatError` naming the file, the dialog and the field.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from ela.platform.json_input import read_json
 
 NUM_OPTIONS = 100
 
@@ -57,8 +59,24 @@ def _fail(path: Path, where: str, message: str) -> VisDialFormatError:
     return VisDialFormatError(f"{path}: {where}: {message}")
 
 
+def _load(path: Path) -> object:
+    """The JSON document of ``path``; VisDialFormatError naming the file if it is missing, not UTF-8
+    or not JSON."""
+    return read_json(path, VisDialFormatError)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _image_id(path: Path, where: str, value: object) -> int:
+    if not _is_int(value) or value < 0:
+        raise _fail(path, where, f"image_id must be an integer >= 0, got {value!r}")
+    return value
+
+
 def _index(path: Path, where: str, value: object, table: Sequence[str], name: str) -> str:
-    if not isinstance(value, int) or isinstance(value, bool):
+    if not _is_int(value):
         raise _fail(path, where, f"{name} must be an integer index, got {value!r}")
     if not 0 <= value < len(table):
         raise _fail(path, where, f"{name} index {value} is out of range 0..{len(table) - 1}")
@@ -85,7 +103,7 @@ def _read_round(path: Path, where: str, raw: object, questions: list[str], answe
     if gt_index is not None:
         if options is None:
             raise _fail(path, where, "gt_index given without answer_options")
-        if not isinstance(gt_index, int) or not 0 <= gt_index < NUM_OPTIONS:
+        if not _is_int(gt_index) or not 0 <= gt_index < NUM_OPTIONS:
             raise _fail(path, where, f"gt_index must be in 0..{NUM_OPTIONS - 1}, got {gt_index!r}")
     return Round(question=question, answer=answer, options=options, gt_index=gt_index)
 
@@ -93,12 +111,7 @@ def _read_round(path: Path, where: str, raw: object, questions: list[str], answe
 def read_dialogs(path: str | os.PathLike) -> list[Dialog]:
     """Read a VisDial v1.0 dialog file (train, val or test) into :class:`Dialog` objects."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise VisDialFormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as err:
-        raise VisDialFormatError(f"{path}: not valid JSON: {err}") from None
+    doc = _load(path)
     data = doc.get("data") if isinstance(doc, dict) else None
     if not isinstance(data, dict):
         raise _fail(path, "top level", "missing object 'data'")
@@ -106,21 +119,28 @@ def read_dialogs(path: str | os.PathLike) -> list[Dialog]:
         if not isinstance(data.get(key), list):
             raise _fail(path, "data", f"missing list 'data.{key}'")
     questions, answers = data["questions"], data["answers"]
+    for key, table in (("questions", questions), ("answers", answers)):
+        bad = next((i for i, text in enumerate(table) if not isinstance(text, str)), None)
+        if bad is not None:
+            raise _fail(path, f"data.{key}[{bad}]", f"must be a string, got {table[bad]!r}")
     dialogs = []
     for d, raw in enumerate(data["dialogs"]):
         if not isinstance(raw, dict):
             raise _fail(path, f"dialog {d}", "a dialog must be an object")
-        where = f"dialog {d} (image_id {raw['image_id']})" if "image_id" in raw else f"dialog {d}"
+        where = f"dialog {d} (image_id {raw['image_id']!r})" if "image_id" in raw else f"dialog {d}"
         for key in ("image_id", "caption", "dialog"):
             if key not in raw:
                 raise _fail(path, where, f"missing key '{key}'")
+        image_id = _image_id(path, where, raw["image_id"])
+        if not isinstance(raw["caption"], str):
+            raise _fail(path, where, f"'caption' must be a string, got {raw['caption']!r}")
         if not isinstance(raw["dialog"], list):
             raise _fail(path, where, "'dialog' must be a list of rounds")
         rounds = [
             _read_round(path, f"{where}, round {r + 1}", rr, questions, answers)
             for r, rr in enumerate(raw["dialog"])
         ]
-        dialogs.append(Dialog(image_id=int(raw["image_id"]), caption=str(raw["caption"]), rounds=rounds))
+        dialogs.append(Dialog(image_id=image_id, caption=raw["caption"], rounds=rounds))
     return dialogs
 
 
@@ -185,12 +205,7 @@ def read_dense_rounds(path: str | os.PathLike) -> dict[tuple[int, int], DenseAnn
 
 def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise VisDialFormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as err:
-        raise VisDialFormatError(f"{path}: not valid JSON: {err}") from None
+    doc = _load(path)
     if not isinstance(doc, list):
         raise _fail(path, "top level", "dense annotations must be a list of objects")
     dense = []
@@ -202,15 +217,16 @@ def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
             if key not in raw:
                 raise _fail(path, where, f"missing key '{key}'")
         relevance = raw.get("gt_relevance", raw.get("relevance"))
-        where = f"annotation {i} (image_id {raw['image_id']})"
+        where = f"annotation {i} (image_id {raw['image_id']!r})"
+        image_id = _image_id(path, where, raw["image_id"])
         if not isinstance(relevance, list) or len(relevance) != NUM_OPTIONS:
             raise _fail(path, where, f"gt_relevance must list {NUM_OPTIONS} values")
-        if not all(isinstance(v, int | float) and 0 <= v <= 1 for v in relevance):
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and 0 <= v <= 1 for v in relevance):
             raise _fail(path, where, "gt_relevance values must be numbers in 0..1")
         round_id = raw["round_id"]
-        if not isinstance(round_id, int) or round_id < 1:
+        if not _is_int(round_id) or round_id < 1:
             raise _fail(path, where, f"round_id must be a 1-based integer, got {round_id!r}")
-        dense.append(DenseAnnotation(int(raw["image_id"]), round_id, [float(v) for v in relevance]))
+        dense.append(DenseAnnotation(image_id, round_id, [float(v) for v in relevance]))
     return dense
 
 

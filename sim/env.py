@@ -16,13 +16,15 @@ ids (Discrete(50)), or with `continuous=True` the 8-value command as a Box (`COM
 
 With a bus (ela.platform.bus.Bus) it publishes under ela/<run_id>/<role>/<worker>/<stream>:
 joint_state, ee_pose, action (text and delta), frame (PNG) and episode (reset / end events).
-With a recorder (ela.platform.recorder.McapRecorder) the same messages go to an MCAP file.
+With a recorder (ela.platform.recorder.McapRecorder) the same messages go to an MCAP file, and with a
+live sink (``env.live``, or ``EnvConfig.foxglove_port``: the Foxglove SDK's WebSocket server on
+127.0.0.1) to the Foxglove app as they happen; both also get the scene for Foxglove's 3D panel (frame
+transforms, the arm and objects as scene entities, camera calibrations: sim/telemetry.py).
 Telemetry never fails the step: the bus drops what it cannot send.
 """
 
 from __future__ import annotations
 
-import io
 import string
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -31,11 +33,11 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-from PIL import Image
 
 from ela.sim.cliprt.actions import Action, Vocabulary
 from ela.sim.tasks import TASKS, make_task
 from ela.sim.tasks.episode import names_graph
+from ela.sim.telemetry import EnvTelemetry, encode_png  # noqa: F401 - encode_png: callers import it here
 from ela.sim.world.arm import MAX_STEP_DEG, MAX_STEP_M, Arm, EECommand, MoveResult
 from ela.sim.world.scene import build_scene
 
@@ -66,13 +68,8 @@ class EnvConfig:
     role: str = "sim"  # telemetry role in the key ela/<run_id>/<role>/<worker>/<stream>
     frame_every: int = 1  # publish / record every n-th frame (0 = no frames)
     continuous: bool = False  # action_space: the 8-value command Box instead of the vocabulary's ids
-
-
-def encode_png(rgb: np.ndarray) -> bytes:
-    """PNG bytes of an [H, W, 3] uint8 image."""
-    buf = io.BytesIO()
-    Image.fromarray(rgb).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
+    # serve the telemetry live to the Foxglove app on ws://127.0.0.1:<port> (0: a free port); None: off
+    foxglove_port: int | None = None
 
 
 class TabletopEnv(gym.Env):
@@ -128,6 +125,13 @@ class TabletopEnv(gym.Env):
         self.seed_used: int | None = None
         self.instruction = ""
         self.steps = 0
+        self.live = None  # a sink served live (ela.platform.foxglove_sink.LiveServer), or None
+        if self.cfg.foxglove_port is not None:
+            from ela.platform.foxglove_sink import LiveServer
+
+            self.live = LiveServer(port=self.cfg.foxglove_port)
+        self._own_live = self.live
+        self.telemetry = EnvTelemetry(self)
 
     # --- episode -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -147,9 +151,9 @@ class TabletopEnv(gym.Env):
                 )
             draw = int(np.random.SeedSequence([episode_seed, attempt]).generate_state(1)[0] >> 1)
         self.steps = 0
+        self.telemetry.continue_clock()
         obs = self._observe()
-        self._publish_event("reset", success=False)
-        self._publish_step(obs, None, None)
+        self.telemetry.episode_start(obs)
         return obs, self._info(False, None, None)
 
     def _build(self, seed: int) -> None:
@@ -174,9 +178,9 @@ class TabletopEnv(gym.Env):
         success = bool(self.task.success(self.scene))
         obs = self._observe()
         truncated = not success and self.steps >= self.max_steps
-        self._publish_step(obs, act, delta)
+        self.telemetry.step(obs, act, delta)
         if success or truncated:
-            self._publish_event("end", success=success)
+            self.telemetry.event("end", success=success)
         return obs, float(success), success, truncated, self._info(success, act, delta, result)
 
     def _parse(self, action) -> tuple[Action, tuple]:
@@ -273,86 +277,23 @@ class TabletopEnv(gym.Env):
             raise ValueError(f"reset_to: physics state has {physics.shape}, the scene expects another size")
         mujoco.mj_setState(model, data, physics, _STATE)
         mujoco.mj_forward(model, data)
+        self.telemetry.continue_clock()  # the restored sim time may lie in the past
         self.arm.set_reference(state["arm_reference"])
         self.steps = int(state["steps"])
         obs = self._observe()
         return obs, self._info(bool(self.task.success(self.scene)), None, None)
 
+    def log_time_ns(self) -> int:
+        """The telemetry's log time (ns) of the current state: sim time, never going back across resets."""
+        return self.telemetry.now_ns()
+
     def close(self) -> None:
         if self.scene is not None:
             self.scene.close()
             self.scene = None
-
-    # --- telemetry ---------------------------------------------------------------------------
-    def _key(self, stream: str) -> str:
-        from ela.platform.bus import telemetry_key
-
-        return telemetry_key(self.run_id, self.cfg.role, self.worker, stream)
-
-    def _emit(self, stream: str, message: dict) -> None:
-        if self.bus is not None:
-            self.bus.publish_json(self._key(stream), message)
-        if self.recorder is not None:
-            self.recorder.write_json(self._key(stream), message, log_time_ns=self._sim_time_ns())
-
-    def _sim_time_ns(self) -> int:
-        return int(round(self.scene.data.time * 1e9))
-
-    def _publish_event(self, event: str, success: bool) -> None:
-        if self.bus is None and self.recorder is None:
-            return
-        self._emit(
-            "episode",
-            {
-                "event": event,
-                "task": self.task.name,
-                "seed": self.seed_used,
-                "instruction": self.instruction,
-                "steps": self.steps,
-                "success": success,
-            },
-        )
-
-    def _publish_step(self, obs: dict, act: Action | None, delta) -> None:
-        if self.bus is None and self.recorder is None:
-            return
-        js = self.arm.joint_state()
-        pos, rot = self.arm.ee_pose()
-        t = self.scene.data.time
-        self._emit(
-            "joint_state",
-            {
-                "t": t,
-                "step": self.steps,
-                "q": js["q"].tolist(),
-                "qd": js["qd"].tolist(),
-                "fingers": js["fingers"].tolist(),
-            },
-        )
-        self._emit(
-            "ee_pose",
-            {
-                "t": t,
-                "step": self.steps,
-                "pos": pos.tolist(),
-                "rot": rot.ravel().tolist(),
-                "rpy_deg": self.arm.rpy_from_home().tolist(),
-                "gripper": self.arm.gripper_opening(),
-            },
-        )
-        if act is not None:
-            self._emit(
-                "action", {"t": t, "step": self.steps, "id": act.id, "text": act.text, "delta": list(delta)}
-            )
-        every = self.cfg.frame_every
-        if every and self.steps % every == 0:
-            png = encode_png(obs["rgb"])
-            if self.bus is not None:
-                self.bus.publish_bytes(self._key("frame"), png, encoding="image/png")
-            if self.recorder is not None:
-                self.recorder.write_image(
-                    self._key("frame"), png, format="png", log_time_ns=self._sim_time_ns()
-                )
+        if self._own_live is not None:  # a server this env started; one set from outside is its owner's
+            self._own_live.close()
+            self.live = self._own_live = None
 
 
 def teleop_episode(env: TabletopEnv, seed: int) -> tuple[list[dict], bool]:

@@ -105,7 +105,8 @@ def extract_features(
 
     Returns the fleet's report: ``results`` maps each shard written now to its feature shard path,
     ``skipped`` lists those done before. ``make_actor(slot)`` builds an actor (default: a
-    FeatureActor with ``cfg.cpus`` CPUs); ``on_result`` is run_fleet's progress callback.
+    FeatureActor with ``cfg.cpus`` CPUs); ``on_result`` is run_fleet's per-shard callback. A progress
+    bar with ETA runs on stderr (platform/progress.py).
     """
     indices = store.done_indices(in_stage) if indices is None else list(indices)
     if make_actor is None:
@@ -123,6 +124,7 @@ def extract_features(
         max_in_flight_per_actor=cfg.max_in_flight_per_actor,
         max_restarts=cfg.max_restarts,
         on_result=on_result,
+        progress="features",
     )
 
 

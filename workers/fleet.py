@@ -16,6 +16,8 @@ from typing import Any
 import ray
 from ray.exceptions import ActorDiedError, ActorUnavailableError, RayActorError
 
+from ela.platform.progress import Progress
+
 log = logging.getLogger(__name__)
 DEAD = (RayActorError, ActorDiedError, ActorUnavailableError)
 
@@ -38,11 +40,13 @@ def run_fleet(
     max_in_flight_per_actor: int = 2,
     max_restarts: int = 3,
     on_result: Callable[[int, Any, int, int], None] | None = None,
+    progress: str = "",
 ) -> FleetReport:
     """Run ``actor.<method>(*args(index))`` for every shard not yet done, over ``n_actors`` actors.
 
     ``make_actor(slot)`` builds one actor handle (also to replace a dead one). ``on_result(index,
-    result, finished, total)`` is called as shards finish (for progress bars and telemetry).
+    result, finished, total)`` is called as shards finish (for telemetry); ``progress``, when given,
+    labels a progress bar with ETA on stderr (platform/progress.py) over the shards not yet done.
     At most ``max_in_flight_per_actor`` tasks per actor are submitted and not yet collected. A shard
     whose actor dies is resubmitted on the replacement, up to ``max_restarts`` replacements in all;
     then the error propagates. The fleet's actors are killed when it returns or raises.
@@ -66,6 +70,7 @@ def run_fleet(
     in_flight: dict[Any, tuple[int, int]] = {}  # ref → (shard, actor slot)
     load = dict.fromkeys(actors, 0)
     queue = list(reversed(todo))
+    bar = Progress(total, progress, "shards") if progress else None
 
     def submit(index: int) -> None:
         slot = min(load, key=load.get)
@@ -104,7 +109,11 @@ def run_fleet(
             finished += 1
             if on_result is not None:
                 on_result(index, result, finished, total)
+            if bar is not None:
+                bar.update()
     finally:
+        if bar is not None:
+            bar.close()
         for actor in actors.values():
             ray.kill(actor, no_restart=True)
     return report

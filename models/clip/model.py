@@ -22,9 +22,11 @@ import numpy as np
 import open_clip
 import torch
 import torch.nn.functional as F
+from open_clip.modified_resnet import ModifiedResNet
 
 from ela.models.checkpoint import Checkpoint, CheckpointError, from_payload, is_ela_checkpoint, read_file
 from ela.models.checkpoint import save_checkpoint as write_checkpoint
+from ela.platform.checks import at_least
 
 MODEL_CONFIG_DIR = Path(__file__).parent / "model_configs"
 KIND = "clip"  # the checkpoint kind of a CLIP backbone
@@ -34,8 +36,8 @@ KIND = "clip"  # the checkpoint kind of a CLIP backbone
 class ClipConfig:
     name: str = "ela-tiny"  # open_clip architecture name (open_clip.list_models(), plus ela-tiny*)
     pretrained: str = ""  # "" = random init; an open_clip tag ("openai"); or a local checkpoint file
-    image_size: int = 128  # input side in pixels; 0 keeps the architecture's own size
-    context_length: int = 0  # text tokens; 0 keeps the architecture's own length
+    image_size: int = at_least(0, default=128)  # input side in pixels; 0 keeps the architecture's own size
+    context_length: int = at_least(0, default=0)  # text tokens; 0 keeps the architecture's own length
     device: str = "cpu"  # torch device for the model ("cpu", "cuda")
     cache_dir: str = ""  # where open_clip keeps downloaded tags; "" = open_clip's default
 
@@ -226,26 +228,42 @@ def image_size_of(model: torch.nn.Module) -> int:
 def encode_images(model: torch.nn.Module, images: np.ndarray, patches: bool = False) -> dict[str, np.ndarray]:
     """Embed uint8 ``[N, H, W, 3]`` images; returns ``{"global": [N, D]}`` L2-normalized float32.
 
-    With ``patches=True`` also ``"patch": [N, P, D]``: the image tower's patch tokens after its final
-    norm, projected into the joint space (not normalized), P = (side / patch)^2.
+    With ``patches=True`` also ``"patch": [N, P, D]``: the image tower's spatial tokens projected into
+    the joint space (not normalized). A ViT gives its patch tokens after the final norm, P =
+    (side / patch)^2; a convolutional tower (open_clip's ModifiedResNet) gives its last feature map
+    through the attention pool's value and output projections, P = (side / 32)^2.
     """
     mean, std = image_mean_std(model)
     device = next(model.parameters()).device
     x = images_to_tensor(images, image_size_of(model), mean, std).to(device)
     visual = model.visual
-    previous = visual.output_tokens
-    visual.output_tokens = patches
-    try:
-        out = visual(x)
-    finally:
-        visual.output_tokens = previous
-    pooled, tokens = out if patches else (out, None)
+    if isinstance(visual, ModifiedResNet):
+        pooled, tokens = _resnet_tokens(visual, x) if patches else (visual(x), None)
+    else:
+        previous = visual.output_tokens
+        visual.output_tokens = patches
+        try:
+            out = visual(x)
+        finally:
+            visual.output_tokens = previous
+        pooled, tokens = out if patches else (out, None)
+        if patches and visual.proj is not None:
+            tokens = tokens @ visual.proj
     result = {"global": F.normalize(pooled, dim=-1).float().cpu().numpy()}
     if patches:
-        if visual.proj is not None:
-            tokens = tokens @ visual.proj
         result["patch"] = tokens.float().cpu().numpy()
     return result
+
+
+def _resnet_tokens(visual: torch.nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pooled [N, D], spatial tokens [N, h*w, D]) of a ModifiedResNet: each cell of the last feature
+    map with its positional embedding through the attention pool's value and output projections (the
+    pool's attention output for a query that attends to that cell alone)."""
+    out = visual.forward_intermediates(x, indices=[4])
+    fmap = out["image_intermediates"][0]  # [N, C, h, w]
+    cells = fmap.flatten(2).transpose(1, 2) + visual.attnpool.positional_embedding[1:].to(fmap.dtype)
+    tokens = visual.attnpool.c_proj(visual.attnpool.v_proj(cells))
+    return out["image_features"], tokens
 
 
 @torch.no_grad()

@@ -10,19 +10,29 @@ import torch
 
 from ela.models.clip.contrastive import clip_contrastive_loss
 from ela.models.clip.model import image_mean_std, image_size_of, images_to_tensor
+from ela.platform.checks import above, at_least
 
 
 @dataclass
 class TrainConfig:
-    epochs: int = 20  # passes over the training pairs
-    batch_size: int = 64  # pairs per step (the M of eq. 5.2)
-    lr: float = 1e-3  # peak AdamW learning rate
-    weight_decay: float = 0.1  # AdamW weight decay on matrices (not on norms, biases, embeddings)
-    warmup_steps: int = 100  # linear warmup, then cosine decay to 0 over the remaining steps
-    max_logit_scale: float = 100.0  # clamp on exp(logit_scale), as in CLIP
-    shift_pixels: int = 4  # random translation augmentation, pixels at the input size (0 = off)
+    epochs: int = at_least(1, default=20)  # passes over the training pairs
+    batch_size: int = at_least(2, default=64)  # pairs per step (the M of eq. 5.2)
+    lr: float = above(0, default=1e-3)  # peak AdamW learning rate
+    weight_decay: float = at_least(
+        0, default=0.1
+    )  # AdamW weight decay on matrices (not on norms, biases, embeddings)
+    warmup_steps: int = at_least(
+        0, default=100
+    )  # linear warmup, then cosine decay to 0 over the remaining steps
+    max_logit_scale: float = above(0, default=100.0)  # clamp on exp(logit_scale), as in CLIP
+    shift_pixels: int = at_least(
+        0, default=4
+    )  # random translation augmentation, pixels at the input size (0 = off)
     seed: int = 0  # shuffling and augmentation
-    threads: int = 0  # torch intra-op threads (0 = leave torch's default)
+    threads: int = at_least(
+        0, default=0
+    )  # torch intra-op threads (0 = the CPUs the learner was given, else torch's default)
+    device: str = ""  # torch device to train on ("cuda" for a GPU; "" = the ClipConfig's device)
 
 
 def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:

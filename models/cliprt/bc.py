@@ -24,6 +24,7 @@ from ela.models.checkpoint import load_checkpoint
 from ela.models.checkpoint import save_checkpoint as write_checkpoint
 from ela.models.clip.model import model_config_of
 from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, check_actions, config_from_dict
+from ela.platform.checks import above, at_least
 
 KIND = "cliprt-bc"  # the checkpoint kind of a BC policy
 
@@ -32,14 +33,14 @@ KIND = "cliprt-bc"  # the checkpoint kind of a BC policy
 class BCTrainConfig:
     """The plain training loop of BC; laptop defaults."""
 
-    epochs: int = 5  # passes over the training samples
-    batch_size: int = 32  # samples per optimizer step
-    lr: float = 1e-4  # AdamW learning rate
-    weight_decay: float = 0.1  # AdamW weight decay
-    threads: int = 1  # torch CPU threads
+    epochs: int = at_least(1, default=5)  # passes over the training samples
+    batch_size: int = at_least(1, default=32)  # samples per optimizer step
+    lr: float = above(0, default=1e-4)  # AdamW learning rate
+    weight_decay: float = at_least(0, default=0.1)  # AdamW weight decay
+    threads: int = at_least(1, default=1)  # torch CPU threads
     device: str = "cpu"  # torch device to train on ("cuda": give the driver's Ray task gpus=1)
-    gpus: float = 0.0  # GPUs the training task reserves (read by the driver)
-    seed: int = 0  # head init and shuffling
+    gpus: float = at_least(0, default=0.0)  # GPUs the training task reserves (read by the driver)
+    seed: int = at_least(0, default=0)  # head init and shuffling
 
 
 @dataclass

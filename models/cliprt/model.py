@@ -41,6 +41,7 @@ from ela.models.clip.model import (
     model_config_of,
 )
 from ela.models.cliprt.loss import contrastive_imitation_loss, format_prompt
+from ela.platform.checks import at_least
 
 KIND = "cliprt"  # the checkpoint kind of a CLIP-RT policy
 ACTION_TEXT_STYLES = ("language", "opaque")
@@ -51,7 +52,8 @@ MAX_LOGIT_SCALE = 100.0  # clamp on the exp-scale during training, as in CLIP
 class CLIPRTConfig:
     clip: ClipConfig = field(default_factory=ClipConfig)  # the backbone (architecture, weights, sizes)
     action_text: str = "language"  # "language": encode each action's text; "opaque": "action <id>"
-    logit_scale_init: float = 10.0  # exp-scale of the cosines at construction; 0 keeps the backbone's
+    # exp-scale of the cosines at construction; 0 keeps the backbone's
+    logit_scale_init: float = at_least(0, default=10.0)
     logit_bias_init: float = -10.0  # bias of the logits at construction (SigLIP's init; 0 = eq. 5.4)
 
 

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from ela.platform.checks import above, at_least
+
 SHRINKAGE_RULES = ("auto", "ledoit_wolf", "none")
 
 
@@ -29,11 +31,13 @@ SHRINKAGE_RULES = ("auto", "ledoit_wolf", "none")
 class IIRConfig:
     """How IIR fits the gold distribution and how many unlabeled images it keeps."""
 
-    top_m: int = 1000  # images retrieved from the unlabeled pool (the paper keeps M ≈ 3.6M of 12M)
+    # images retrieved from the unlabeled pool (the paper keeps M ≈ 3.6M of 12M)
+    top_m: int = at_least(1, default=1000)
     # "auto": Ledoit-Wolf only when Σ is singular; "ledoit_wolf": always; "none"; or a fixed s in 0..1
     shrinkage: str | float = "auto"
-    condition_limit: float = 1e12  # "auto" calls Σ singular above this condition number
-    chunk_size: int = 65536  # rows scored per triangular solve, bounds memory for large pools
+    condition_limit: float = above(0, default=1e12)  # "auto" calls Σ singular above this condition number
+    # rows scored per triangular solve, bounds memory for large pools
+    chunk_size: int = at_least(1, default=65536)
 
 
 @dataclass

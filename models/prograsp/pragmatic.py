@@ -23,6 +23,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ela.platform.checks import at_least, probability
+
 Box = tuple[float, float, float, float]
 
 
@@ -30,9 +32,10 @@ Box = tuple[float, float, float, float]
 class PragmaticConfig:
     """Algorithm 1's hyperparameters."""
 
-    rounds: int = 3  # T, dialog rounds before grasping (§4.5.1 studies T = 1..3)
-    lam: float = 0.9  # λ, weight of A-int against VG in line 7 (0 = LiteralGrasp, 1 = A-int-only)
-    seed: int = 0  # seed of the generator that samples r_t^q in line 4
+    rounds: int = at_least(1, default=3)  # T, dialog rounds before grasping (§4.5.1 studies T = 1..3)
+    # λ, weight of A-int against VG in line 7 (0 = LiteralGrasp, 1 = A-int-only)
+    lam: float = probability(default=0.9)
+    seed: int = at_least(0, default=0)  # seed of the generator that samples r_t^q in line 4
 
 
 def _log_probs(values: Any, name: str) -> np.ndarray:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from ela.orchestration.commands.key_value import NOTE, as_flags
+
 # name -> (module under ela.orchestration.bench, one-line help). Each module defines
 # ``configure(parser)`` and ``run(args) -> int``.
 BENCHES: dict[str, tuple[str, str]] = {
@@ -12,6 +14,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "render": ("render", "MuJoCo offscreen frames per second against the default quality"),
     "gst": ("gst", "GST generation: key-value cache vs recompute, dialogs/s with 1 and 2 actors"),
     "clip": ("clip", "feature extraction images per second for 1 and 2 actors, batch sweep"),
+    "clip-train": ("clip_train", "CLIP pretraining seconds per step of each candidate vs ela-tiny"),
     "std": ("std", "STD augmented instances per second, 1 and 2 workers; render, physics, IK shares"),
     "policy": ("policy", "CLIP-RT control steps per second: cached text embeddings vs the naive path"),
 }
@@ -25,6 +28,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     module_name, help_text = BENCHES[args.name]
     module = importlib.import_module(f"ela.orchestration.bench.{module_name}")
-    sub = argparse.ArgumentParser(prog=f"ela bench {args.name}", description=help_text)
+    sub = argparse.ArgumentParser(prog=f"ela bench {args.name}", description=help_text, epilog=NOTE)
     module.configure(sub)
-    return int(module.run(sub.parse_args(args.rest)) or 0)
+    return int(module.run(sub.parse_args(as_flags(sub, args.rest))) or 0)  # its flags read key=value too

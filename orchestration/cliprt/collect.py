@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     store = RunStore(args.run_id or new_run_id())
     connect(local_ok=True, num_cpus=max(2, args.actors), log_to_driver=False)
     print(f"run {store.run_id}: {len(tasks)} tasks x {cfg.episodes} episodes -> {store.root}", flush=True)
-    index, report = collect_dataset(cfg, store, on_result=_progress("collect"))
+    index, report = collect_dataset(cfg, store)  # a progress bar on stderr
     print(f"dataset index: {index} ({len(report.skipped)} episodes were already done)")
     rows = {t: {"episodes": 0, "success": 0, "steps": 0} for t in tasks}
     for r in read_index(index):
@@ -78,19 +78,11 @@ def run(args: argparse.Namespace) -> int:
             image_size=args.image_size,
             actors=args.actors,
         )
-        std = run_std(index, store, std_cfg, on_result=_progress("std"))
+        std = run_std(index, store, std_cfg)
         per_task = std.per_task
         print(f"STD index: {std.index_path}")
     print_sizes(rows, per_task)
     return 0
-
-
-def _progress(stage: str):
-    def on_result(index: int, result: dict, finished: int, total: int) -> None:
-        if finished == total or finished % 10 == 0:
-            print(f"  {stage}: {finished}/{total}", flush=True)
-
-    return on_result
 
 
 def print_sizes(rows: dict[str, dict], std: dict[str, dict]) -> None:

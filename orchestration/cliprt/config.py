@@ -4,11 +4,13 @@ stages that use them."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 from ela.models.cliprt.bc import BCTrainConfig
 from ela.models.cliprt.model import CLIPRTConfig
 from ela.orchestration.job import JobConfig, load_job_config
+from ela.platform.checks import at_least, non_empty
 from ela.platform.config import ConfigError
 from ela.sim.tasks import TASKS
 from ela.workers.cliprt.collect import CollectConfig
@@ -61,16 +63,16 @@ LABELS = {
 @dataclass
 class CliprtAblationConfig(JobConfig):
     experiment: str = "cliprt"  # MLflow experiment
-    tasks: list[str] = field(
-        default_factory=lambda: list(TASKS)
-    )  # collected and evaluated (sets collect/eval)
-    variants: list[str] = field(default_factory=lambda: list(VARIANTS))  # names in VARIANTS
-    image_size: int = 128  # px of every observation (sets collect, std, pretrain and eval image sizes)
+    # collected and evaluated (sets collect/eval), names in TASKS
+    tasks: list[str] = non_empty(factory=lambda: list(TASKS))
+    variants: list[str] = non_empty(factory=lambda: list(VARIANTS))  # in VARIANTS
+    # px of every observation (sets collect, std, pretrain and eval image sizes)
+    image_size: int = at_least(1, default=128)
     dataset: str = ""  # an existing dataset index (workers/cliprt/collect.py layout) instead of collecting
     collect: CollectConfig = field(default_factory=CollectConfig)  # teleoperated demonstrations
     std: StdRunConfig = field(default_factory=StdRunConfig)  # the STD fleet
     pretrain: PretrainDataConfig = field(default_factory=PretrainDataConfig)  # broad data
-    pretrain_actors: int = 2  # actors writing the broad data
+    pretrain_actors: int = at_least(1, default=2)  # actors writing the broad data
     # the CLIP-RT model: its backbone (model.clip.pretrained=ela-sim is the tiny CLIP pretrained on the
     # sim's pairs, built once, cached) and its action text
     model: CLIPRTConfig = field(default_factory=CLIPRTConfig)
@@ -81,20 +83,46 @@ class CliprtAblationConfig(JobConfig):
     eval: EvalConfig = field(default_factory=EvalConfig)  # closed-loop trials (tasks follow `tasks`)
     # trainings of every variant (pretraining included) with seeds seed, seed + 1, ...: each one is
     # checked offline and run on the same held-out steps and trials, and the findings pool them
-    seeds: int = 1
+    seeds: int = at_least(1, default=1)
+
+
+TRAIN_KEYS = ("epochs", "batch_size", "lr", "warmup_steps", "weight_decay")  # the loop's, in run params
+
+
+def variant_params(name: str, cfg: CliprtAblationConfig, k: int = 0) -> dict[str, Any]:
+    """The MLflow params of variant ``name``'s run (training seed index ``k``): what sets it apart from
+    the others. Its name and label, its :class:`Variant` fields, ``language_supervision`` (its actions
+    as words, not opaque ids), the pretraining stage it starts from, its training seed, and when it
+    is finetuned the loop that does it (``train.loop``: learner or bc, with ``train.epochs``, ...)."""
+    spec = VARIANTS[name]
+    out: dict[str, Any] = {"variant": name, "label": LABELS[name], **asdict(spec)}
+    out["language_supervision"] = spec.learned and spec.action_text == "language"
+    out["pretrain_stage"] = spec.pretrain_stage if spec.learned else "none"
+    if spec.learned and spec.finetune:
+        loop = cfg.bc if spec.kind == "bc" else cfg.learner
+        out["train.loop"] = "bc" if spec.kind == "bc" else "learner"
+        out |= {f"train.{key}": getattr(loop, key) for key in TRAIN_KEYS if hasattr(loop, key)}
+        out["seed"] = loop.seed + k
+    else:
+        out["train.loop"] = "none"
+        out["seed"] = cfg.seed + k  # the policy's (random draws) or the evaluation's seed
+    return out
+
+
+def pretrain_params(action_text: str, cfg: CliprtAblationConfig, k: int = 0) -> dict[str, Any]:
+    """The MLflow params of the pretraining run with ``action_text`` supervision (seed index ``k``)."""
+    loop = cfg.pretrain_learner
+    return {"action_text": action_text, "language_supervision": action_text == "language",
+            **{f"train.{key}": getattr(loop, key) for key in TRAIN_KEYS}, "seed": loop.seed + k}  # fmt: skip
 
 
 def resolve(cfg: CliprtAblationConfig) -> CliprtAblationConfig:
     """Check names and push ``tasks`` and ``image_size`` into the sub-configs."""
-    for name in cfg.tasks:
-        if name not in TASKS:
-            raise ValueError(f"tasks: unknown task {name!r}; known tasks: {sorted(TASKS)}")
-    for name in cfg.variants:
-        if name not in VARIANTS:
-            raise ValueError(f"variants: unknown variant {name!r}; known: {list(VARIANTS)}")
-    if cfg.seeds < 1:
-        raise ConfigError(f"seeds: expected 1 or more trainings, got {cfg.seeds}", "seeds", cfg.seeds,
-                          "an int >= 1")  # fmt: skip
+    for key, kind, known in (("tasks", "task", sorted(TASKS)), ("variants", "variant", list(VARIANTS))):
+        for i, name in enumerate(getattr(cfg, key)):
+            if name not in known:
+                raise ConfigError(f"{key}.{i}: unknown {kind} {name!r}; known: {', '.join(known)}",
+                                  f"{key}.{i}", name, f"one of {', '.join(known)}")  # fmt: skip
     size = cfg.image_size
     return replace(
         cfg,

@@ -17,7 +17,14 @@ from pathlib import Path
 
 from ela.models.cliprt.bc import BCConfig, BCTrainConfig
 from ela.models.cliprt.model import CLIPRTConfig
-from ela.orchestration.cliprt.config import LABELS, PRETRAIN_STAGES, VARIANTS, CliprtAblationConfig
+from ela.orchestration.cliprt.config import (
+    LABELS,
+    PRETRAIN_STAGES,
+    VARIANTS,
+    CliprtAblationConfig,
+    pretrain_params,
+    variant_params,
+)
 from ela.orchestration.cliprt.findings import cliprt_findings, offline_check
 from ela.orchestration.findings import FindingsReport
 from ela.orchestration.job import StagedJob, metrics_of
@@ -65,9 +72,12 @@ class CliprtStudy(StagedJob):
         for text, stage in PRETRAIN_STAGES.items():
             if any(VARIANTS[v].learned and VARIANTS[v].action_text == text for v in cfg.variants):
                 pretrained[stage] = self.stage(
-                    p + stage, lambda t=text, s=stage: self.pretrain_model(t, s, k)
+                    p + stage,
+                    lambda t=text, s=stage: self.pretrain_model(t, s, k),
+                    pretrain_params(text, cfg, k),
                 )
-        return {name: self.stage(p + name, lambda name=name: self.variant(name, demos, std, pretrained, k))
+        return {name: self.stage(p + name, lambda name=name: self.variant(name, demos, std, pretrained, k),
+                                 variant_params(name, cfg, k))
                 for name in cfg.variants}  # fmt: skip
 
     def another_seed(self, k: int, demos: dict, std: dict) -> dict:

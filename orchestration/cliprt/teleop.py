@@ -6,6 +6,8 @@ saved as a PNG (and shown inline in kitty or iTerm2). ``undo`` goes back one ste
 episode, ``quit`` leaves without saving. The session's telemetry goes to an MCAP file as it happens
 (an undo is an event there); ``done`` writes the kept steps as the episode's npz and appends its
 record to ``<out>/index.jsonl``, which ``ela.workers.cliprt.collect.load_dataset`` reads.
+``--foxglove-port`` also serves the session live to the Foxglove app (3D panel: the arm and objects;
+Image panel: the camera).
 """
 
 from __future__ import annotations
@@ -18,11 +20,10 @@ import sys
 import time
 from pathlib import Path
 
-from ela.platform.bus import telemetry_key
 from ela.platform.home import ela_home
 from ela.platform.recorder import McapRecorder
 from ela.sim.cliprt.llm_translate import LLMTranslatorConfig, make_translator
-from ela.sim.env import TabletopEnv, encode_png
+from ela.sim.env import EnvConfig, TabletopEnv, encode_png
 from ela.sim.tasks import TASKS
 from ela.workers.cliprt.collect import Episode, episode_npz, episode_record, supervise
 
@@ -41,6 +42,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--llm-timeout", type=float, default=LLMTranslatorConfig.timeout_s, help="seconds")
     parser.add_argument("--out", default=None, help="episode folder (default <ELA_HOME>/teleop)")
     parser.add_argument("--image-size", type=int, default=128, help="px of the square camera frames")
+    parser.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=None,
+        help="also serve the session live to the Foxglove app on ws://127.0.0.1:PORT (0: a free port)",
+    )
     parser.add_argument(
         "--inline",
         choices=["auto", "kitty", "iterm", "off"],
@@ -98,12 +105,15 @@ class Session:
         )
         self.translator = make_translator(args.translator, llm=llm)
         self.env = TabletopEnv(
-            task=args.task,
-            image_size=args.image_size,
             recorder=recorder,
             run_id="teleop",
             worker=f"episode{episode_id}",
+            config=EnvConfig(task=args.task, image_size=args.image_size, foxglove_port=args.foxglove_port),
         )
+        if self.env.live is not None:
+            print(
+                f"Foxglove: open ws://127.0.0.1:{self.env.live.port} (Open connection > Foxglove WebSocket)"
+            )
         self.out, self.name, self.recorder = out, f"episode-{episode_id:05d}", recorder
         self.episode_id, self.protocol = episode_id, inline_protocol(args.inline)
         self.obs, _ = self.env.reset(seed=args.seed)
@@ -149,12 +159,8 @@ class Session:
         self.obs, info = self.env.reset_to(self.states.pop())
         self.episode.steps.pop()
         self.episode.success = bool(info["success"])
-        key = telemetry_key("teleop", self.env.cfg.role, self.env.worker, "episode")
-        self.recorder.write_json(
-            key,
-            {"event": "undo", "steps": len(self.episode.steps)},
-            log_time_ns=int(round(self.env.scene.data.time * 1e9)),
-        )
+        # on every sink (the MCAP and the live view), at the log time of the restored state
+        self.env.telemetry.emit("episode", {"event": "undo", "steps": len(self.episode.steps)})
         print(f"undone: back at step {len(self.episode.steps)}")
         self.show()
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 _FACTORIES = {"list": "[]", "dict": "{}", "set": "set()", "tuple": "()"}  # default_factory=list -> []
+# platform/checks.py: constructors that declare a field's range with its default
+_CHECKS = {"between", "at_least", "above", "fraction", "probability", "non_empty"}
 
 
 @dataclass(frozen=True)
@@ -145,10 +147,15 @@ def _comment(m: _Module, node: ast.AnnAssign, after: ast.stmt | None) -> str:
 
 
 def _field_call(value: ast.expr | None) -> dict[str, ast.expr]:
-    """The keywords of ``field(...)`` (empty for a plain default)."""
-    if isinstance(value, ast.Call) and getattr(value.func, "id", getattr(value.func, "attr", "")) == "field":
-        return {k.arg: k.value for k in value.keywords if k.arg}
-    return {}
+    """The keywords of ``field(...)`` or of a range constructor of platform/checks.py (``at_least(1,
+    default=3)``, its ``factory=`` read as ``default_factory``); empty for a plain default."""
+    if not isinstance(value, ast.Call):
+        return {}
+    name = getattr(value.func, "id", getattr(value.func, "attr", ""))
+    keywords = {k.arg: k.value for k in value.keywords if k.arg}
+    if name in _CHECKS and "factory" in keywords:
+        keywords["default_factory"] = keywords.pop("factory")
+    return keywords if name == "field" or name in _CHECKS else {}
 
 
 def _factory(node: ast.expr | None) -> tuple[ast.expr, dict[str, ast.expr]] | None:
@@ -244,11 +251,12 @@ def static_configure(module: str) -> Callable[[argparse.ArgumentParser], None] |
 def command_help(prog: str, description: str, module: str, config: str, presets: str = "") -> str:
     """The --help of the config command ``prog`` (module ``module``): its flags (argparse), the presets
     of pipeline ``presets`` (none when "") and the keys of the config dataclass ``config``."""
+    from ela.orchestration.commands.key_value import NOTE
     from ela.platform.config import list_presets, preset_dir
 
     configure = static_configure(module) or importlib.import_module(module).configure
     parser = argparse.ArgumentParser(
-        prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog=prog, description=description, epilog=NOTE, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     configure(parser)
     parts = [parser.format_help().rstrip()]

@@ -22,22 +22,32 @@ from pathlib import Path
 from ela.models.checkpoint import FORMAT
 from ela.models.clip.model import ClipConfig, config_hash
 from ela.models.clip.train import TrainConfig
+from ela.platform.checks import at_least
 from ela.platform.config import load_config
 from ela.platform.home import local_home
 from ela.workers.clip.data import PairDataConfig
+from ela.workers.clip.step_probe import StepProbeConfig, ensure_steps
 
 EMBEDDED = "ela-sim"  # the ClipConfig.pretrained value that means "the sim-pretrained checkpoint"
+# every ClipConfig.pretrained name of a sim pretraining -> its preset (orchestration/commands/conf/)
+EMBEDDED_PRESETS = {EMBEDDED: None, f"{EMBEDDED}-long": "long"}
+PRESETS = "commands"  # the preset folder of pretrain-clip: orchestration/commands/conf/
 
 
 @dataclass
 class PretrainConfig:
     clip: ClipConfig = field(default_factory=ClipConfig)  # the architecture; pretrained must be ""
     data: PairDataConfig = field(default_factory=PairDataConfig)  # rendered pairs
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(threads=2))  # the loop
-    eval_every: int = 4  # epochs between held-out evaluations (the last epoch always evaluates)
-    render_tasks: int = 2  # render tasks in flight (one CPU each)
-    learner_cpus: int = 2  # CPUs reserved for the Learner actor
+    train: TrainConfig = field(default_factory=TrainConfig)  # the loop (threads: the learner's CPUs)
+    eval_every: int = at_least(
+        0, default=4
+    )  # epochs between held-out evaluations (the last epoch always evaluates)
+    render_tasks: int = at_least(1, default=2)  # render tasks in flight (one CPU each)
+    learner_cpus: int = at_least(1, default=2)  # CPUs reserved for the Learner actor
     experiment: str = "pretrain-clip"  # MLflow experiment
+    # the final report's CLIP-RT step probe (probe.episodes=0: none); with the gripper probes it runs
+    # after the last epoch only, periodic evaluations keep the cheap figures. Not part of the cache key
+    probe: StepProbeConfig = field(default_factory=StepProbeConfig)
 
 
 def checkpoint_path(cfg: PretrainConfig) -> Path:
@@ -47,7 +57,8 @@ def checkpoint_path(cfg: PretrainConfig) -> Path:
             "format": FORMAT,  # a new checkpoint format is a new cache entry: old files are not read
             "clip": asdict(replace(cfg.clip, device="cpu")),
             "data": asdict(cfg.data),
-            "train": asdict(cfg.train),
+            # where and on how many threads it trains does not change what it learns: one cache entry
+            "train": asdict(replace(cfg.train, threads=0, device="")),
         }
     )
     return local_home() / "checkpoints" / "clip" / f"{cfg.clip.name}-{key}.pt"
@@ -72,6 +83,8 @@ def pretrain_clip(cfg: PretrainConfig, log: bool = True) -> tuple[Path, dict]:
         t0 = time.monotonic()
         with tracker.stage("pairs"):
             counts = ensure_pairs(cfg.data, home, max_in_flight=cfg.render_tasks)
+            if cfg.probe.episodes:  # the final report's CLIP-RT steps, rendered now as Ray tasks
+                counts["probe_steps"] = ensure_steps(cfg.probe, home, max_in_flight=cfg.render_tasks)
             tracker.log_metrics(
                 {f"pairs_{k}": v for k, v in counts.items()} | {"render_s": time.monotonic() - t0}
             )
@@ -82,14 +95,19 @@ def pretrain_clip(cfg: PretrainConfig, log: bool = True) -> tuple[Path, dict]:
             t1 = time.monotonic()
             with tracker.stage("train"):
                 for epoch in range(cfg.train.epochs):
+                    t_epoch = time.monotonic()
                     step = ray.get(learner.fit_epoch.remote(epoch))
                     tracker.log_metrics(step, step=epoch)
+                    line = f"epoch {epoch + 1}/{cfg.train.epochs}: loss {step['loss']:.3f}"
                     if epoch == cfg.train.epochs - 1 or (
                         cfg.eval_every and (epoch + 1) % cfg.eval_every == 0
                     ):
-                        metrics = ray.get(learner.evaluate.remote())
+                        last = epoch == cfg.train.epochs - 1  # the final report adds the costly probes
+                        metrics = ray.get(learner.evaluate.remote(probe=cfg.probe if last else None))
                         tracker.log_metrics(metrics, step=epoch)
-                    _say(log, f"epoch {epoch}: loss {step['loss']:.3f} {_fmt(metrics)}")
+                        line += f" | held-out {_fmt(metrics)}"  # only on the epochs that evaluate
+                    left = (time.monotonic() - t1) / (epoch + 1) * (cfg.train.epochs - epoch - 1)
+                    _say(log, f"{line} ({time.monotonic() - t_epoch:.0f} s, about {left / 60:.0f} min left)")
             with tracker.stage("eval"):
                 final = {**metrics, "loss": step["loss"], "train_s": time.monotonic() - t1}
                 final["total_s"] = time.monotonic() - t0
@@ -97,9 +115,10 @@ def pretrain_clip(cfg: PretrainConfig, log: bool = True) -> tuple[Path, dict]:
                 meta = {"metrics": final, "mlflow_run": tracker.run_id}
                 path = ray.get(learner.save.remote(str(out), meta))
                 tracker.log_text(json.dumps(final, indent=2), "metrics.json")
+                tracker.log_text(probe_table(final), "probes.txt")
         finally:
             ray.kill(learner)
-    _say(log, f"checkpoint {path}: {_fmt(final)}")
+    _say(log, f"checkpoint {path}: {_fmt(final)}\n{probe_table(final)}")
     return Path(path), final
 
 
@@ -123,10 +142,26 @@ def resolve_clip(clip: ClipConfig, cfg: PretrainConfig | None = None) -> ClipCon
     PROGrasp) or ``model.clip.pretrained=ela-sim`` (CLIP-RT); the checkpoint is built on first use
     for ``clip``'s architecture and cached (``cfg``, default: the embedded pretraining).
     """
-    if clip.pretrained != EMBEDDED:
+    if clip.pretrained not in EMBEDDED_PRESETS:
         return clip
-    base = cfg or PretrainConfig(clip=replace(clip, pretrained="", device="cpu"))
+    base = cfg or pretrain_config(EMBEDDED_PRESETS[clip.pretrained], clip=replace(clip, pretrained=""))
     return replace(clip, pretrained=ensure_pretrained_clip(base))
+
+
+def pretrain_config(preset: str | None = None, clip: ClipConfig | None = None) -> PretrainConfig:
+    """The PretrainConfig of ``preset`` (a name in orchestration/commands/conf/, a YAML path, or None
+    for the default) for the architecture ``clip`` (default: the embedded one), on the CPU."""
+    cfg = load_config(PretrainConfig, _preset_file(preset))
+    return cfg if clip is None else replace(cfg, clip=replace(clip, device="cpu"))
+
+
+def _preset_file(preset: str | None) -> str | Path | None:
+    """A preset name -> its file in orchestration/commands/conf/; a path (or None) as it is."""
+    from ela.platform.config import preset_path
+
+    if preset is None or "/" in preset or preset.endswith((".yaml", ".yml")):
+        return preset
+    return preset_path(PRESETS, preset)
 
 
 def clip_checkpoint(clip: ClipConfig, out: str, seed: int = 0) -> dict:
@@ -139,7 +174,7 @@ def clip_checkpoint(clip: ClipConfig, out: str, seed: int = 0) -> dict:
 
     from ela.models.clip.model import create_clip, save_checkpoint
 
-    if clip.pretrained == EMBEDDED:
+    if clip.pretrained in EMBEDDED_PRESETS:
         cached = resolve_clip(clip).pretrained
         Path(out).parent.mkdir(parents=True, exist_ok=True)  # beside the job's other checkpoints
         shutil.copyfile(cached, out)
@@ -154,6 +189,39 @@ def _fmt(metrics: dict) -> str:
     return " ".join(f"{k}={metrics[k]:.3f}" for k in keys if k in metrics)
 
 
+# issue 16's targets: (probe, metric, baseline: metric or chance 1/n, target, target is x baseline)
+PROBE_ROWS = (
+    ("crop category, zero-shot", "zero_shot_acc", "zero_shot_chance", 0.85, False),
+    ("crop colour, zero-shot", "color_acc", "color_chance", 0.90, False),
+    ("gripper direction, linear", "gripper_dir_probe", "gripper_dir_majority", 0.80, False),
+    ("gripper open, linear", "gripper_open_probe", "gripper_open_majority", None, False),
+    ("image->text R@1", "i2t_r1", "1/n_candidates", 0.50, False),
+    ("text->image R@1", "t2i_r1", "1/n_candidates", None, False),
+    ("CLIP-RT step, linear", "cliprt_probe_acc", "cliprt_probe_majority", 2.0, True),
+)
+
+
+def probe_table(metrics: dict) -> str:
+    """The probes of ``metrics`` as a text table: value, baseline (chance, or the majority answer for
+    a linear probe), issue 16's target and whether it is met; a probe whose metric is absent reads
+    "skipped" (no labels in the pairs, or not run: periodic evaluations, ``probe.episodes=0``)."""
+    lines = [f"{'probe':<27} {'value':>6}  {'baseline':<14} {'target':<14} met"]
+    for label, key, base_key, target, relative in PROBE_ROWS:
+        n = metrics.get("n_candidates")
+        base = (1.0 / n if n else None) if base_key == "1/n_candidates" else metrics.get(base_key)
+        goal = "" if target is None else (f">= {target:g}x baseline" if relative else f">= {target:.2f}")
+        if key not in metrics:
+            lines.append(f"{label:<27} {'-':>6}  {'-':<14} {goal:<14} skipped")
+            continue
+        value = metrics[key]
+        bar = None if target is None else (target * base if relative and base is not None else target)
+        met = "-" if bar is None else ("yes" if value >= bar else "no")
+        kind = "majority" if base_key.endswith("_majority") else "chance"
+        base_text = "-" if base is None else f"{base:.3f} {kind}"
+        lines.append(f"{label:<27} {value:>6.3f}  {base_text:<14} {goal:<14} {met}")
+    return "\n".join(lines)
+
+
 def _say(log: bool, text: str) -> None:
     if log:
         print(text, flush=True)
@@ -161,14 +229,16 @@ def _say(log: bool, text: str) -> None:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="key=value config overrides (e.g. train.epochs=4)")
-    parser.add_argument("--preset", default=None, help="a YAML preset of PretrainConfig")
+    parser.add_argument(
+        "--preset", default=None, help="a preset name (long, smoke) or a YAML file of PretrainConfig"
+    )
     parser.add_argument(
         "--force", action="store_true", help="pretrain again even if the checkpoint is cached"
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = load_config(PretrainConfig, args.preset, args.overrides)
+    cfg = load_config(PretrainConfig, _preset_file(args.preset), args.overrides)
     path = checkpoint_path(cfg)
     if path.is_file() and not args.force:
         print(f"cached: {path}")

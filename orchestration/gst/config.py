@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from ela.models.clip.model import ClipConfig
 from ela.models.decoding import SamplingConfig
@@ -10,7 +11,7 @@ from ela.models.gst.iir import IIRConfig
 from ela.orchestration.gst.findings import FindingsConfig
 from ela.orchestration.gst.visdial_import import VisDialFiles
 from ela.orchestration.job import JobConfig, load_job_config
-from ela.platform.config import ConfigError
+from ela.platform.checks import above, at_least, fraction, non_empty
 from ela.workers.gst.data import SimDialConfig
 from ela.workers.gst.roles import DialogTrainConfig
 
@@ -19,7 +20,7 @@ from ela.workers.gst.roles import DialogTrainConfig
 class RetrievalConfig(IIRConfig):
     """IIR as the job runs it (§3.3): IIRConfig's Gaussian fit and M, and the "without IIR" switch."""
 
-    top_m: int = 300  # M, the unlabeled images IIR keeps (when silver_per_gold is 0)
+    top_m: int = at_least(1, default=300)  # M, the unlabeled images IIR keeps (when silver_per_gold is 0)
     enabled: bool = True  # False: take M images from the pool at random (the "without IIR" ablation)
 
 
@@ -33,33 +34,52 @@ class GSTConfig(JobConfig):
     clip: ClipConfig = field(default_factory=ClipConfig)
     dialog: DialogTrainConfig = field(default_factory=DialogTrainConfig)  # dialog.mcr: the MCR ablation
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
-    student_epochs: int = 0  # passes over gold + silver for each student (0 = dialog.epochs)
-    iterations: int = 3  # GST iterations; each student becomes the next teacher (§3.3)
-    seeds: int = 1  # training seeds: teacher, questioner and students trained this many times (seed + k)
-    gold_fraction: float = 1.0  # share of the gold training dialogs used (low-data regime: 0.01-0.3)
-    silver_per_gold: float = 0.0  # > 0: retrieve this many unlabeled images per gold dialog (5 in §3.5.3)
+    # passes over gold + silver for each student (0 = dialog.epochs)
+    student_epochs: int = at_least(0, default=0)
+    iterations: int = at_least(1, default=3)  # GST iterations; each student becomes the next teacher (§3.3)
+    # training seeds: teacher, questioner and students trained this many times (seed + k)
+    seeds: int = at_least(1, default=1)
+    # share of the gold training dialogs used (low-data regime: 0.01-0.3)
+    gold_fraction: float = fraction(default=1.0)
+    # > 0: retrieve this many unlabeled images per gold dialog (5 in §3.5.3)
+    silver_per_gold: float = at_least(0, default=0.0)
     iir: RetrievalConfig = field(default_factory=RetrievalConfig)  # in-domain image retrieval
     ppl: bool = True  # perplexity-based data selection (False: the "without PPL" ablation)
-    tau: float = 50.0  # the PPL threshold τ (§3.4.4)
-    rounds: int = 10  # rounds per generated dialog
-    actors: int = 2  # generator actors
-    shard_size: int = 25  # images per generation shard
-    samples: int = 3  # validation images drawn with their gold and silver dialogs per iteration
-    judge_images: int = 40  # validation scenes for the automated human evaluation (§3.7)
+    tau: float = above(0, default=50.0)  # the PPL threshold τ (§3.4.4)
+    rounds: int = at_least(1, default=10)  # rounds per generated dialog
+    actors: int = at_least(1, default=2)  # generator actors
+    shard_size: int = at_least(1, default=25)  # images per generation shard
+    # validation images drawn with their gold and silver dialogs per iteration
+    samples: int = at_least(1, default=3)
+    judge_images: int = at_least(1, default=40)  # validation scenes for the automated human evaluation (§3.7)
     robustness: bool = True  # the attacks of §3.6 on the teacher and every student, at the end
-    robustness_dialogs: int = 0  # val dialogs the attacks score, one dense round each drawn by seed (0: all)
-    epsilons: list[float] = field(default_factory=lambda: [0.01, 0.02, 0.05, 0.1])  # FGSM ε (Fig. 3.3)
-    mask_rates: list[float] = field(default_factory=lambda: [0.1, 0.2, 0.3, 0.4])  # random token attack
-    attack_seeds: int = 5  # seeds of the random token attack (Table 3.4)
-    mlm_steps: int = 300  # training steps of the dialog MLM that recovers masked history tokens
+    # val dialogs the attacks score, one dense round each drawn by seed (0: all)
+    robustness_dialogs: int = at_least(0, default=0)
+    epsilons: list[float] = non_empty(above(0), factory=lambda: [0.01, 0.02, 0.05, 0.1])  # FGSM ε (Fig. 3.3)
+    # random token attack
+    mask_rates: list[float] = non_empty(fraction(), factory=lambda: [0.1, 0.2, 0.3, 0.4])
+    attack_seeds: int = at_least(1, default=5)  # seeds of the random token attack (Table 3.4)
+    # training steps of the dialog MLM that recovers masked history tokens
+    mlm_steps: int = at_least(1, default=300)
     findings: FindingsConfig = field(default_factory=FindingsConfig)  # other runs' arms, resampling
+
+
+def role_params(cfg: GSTConfig, role: str, k: int = 0, iteration: int = 0) -> dict[str, Any]:
+    """The MLflow params of a dialog model's training stage: its ``role`` (teacher, questioner,
+    student), the GST ``iteration`` it belongs to (0: before the first), its training seed and epochs,
+    MCR and the share of gold dialogs; a student's also how its silver data was chosen (PPL with τ,
+    IIR). Training seed index ``k``."""
+    student = role == "student"
+    epochs = cfg.student_epochs if student and cfg.student_epochs else cfg.dialog.epochs
+    out = {"role": role, "iteration": iteration, "seed": cfg.dialog.seed + k, "epochs": epochs,
+           "mcr": cfg.dialog.mcr, "gold_fraction": cfg.gold_fraction}  # fmt: skip
+    if student:
+        out |= {"ppl": cfg.ppl, "tau": cfg.tau, "iir": cfg.iir.enabled}
+    return out
 
 
 def parse(argv: list[str]) -> GSTConfig:
     """The preset named by ``preset=…`` (default: default) merged with the other overrides; the job's
     seed reaches the dialog models."""
-    cfg = load_job_config(GSTConfig, "gst", argv)
-    if cfg.seeds < 1:
-        raise ConfigError(f"key 'seeds': value {cfg.seeds!r} is not valid (expected at least 1 seed)",
-                          key="seeds", value=cfg.seeds, expected="an integer >= 1")  # fmt: skip
+    cfg = load_job_config(GSTConfig, "gst", argv)  # each value in its field's range (at_least, ...)
     return replace(cfg, dialog=replace(cfg.dialog, seed=cfg.seed))

@@ -26,6 +26,7 @@ import numpy as np
 
 from ela.models.stats import compare_unpaired
 from ela.orchestration.findings import Claim, FindingsReport, Row, baseline_margin, evaluate, missing
+from ela.platform.checks import above, at_least
 from ela.platform.store import RunStore
 
 __all__ = ["CLAIMS", "FindingsConfig", "FindingsReport", "gst_findings", "load_results", "teacher_margin"]
@@ -53,8 +54,8 @@ class FindingsConfig:
     no_mcr: str = ""  # run id of the same job with dialog.mcr=false: the t3.2/no-mcr row
     no_iir: str = ""  # run id of the same job with iir.enabled=false: the t3.2/no-iir row
     regime: str = ""  # run id of the same job with another gold_fraction: the t3.3/low-data row
-    epsilon: float = 0.1  # the FGSM ε of the fig3.3 row (one of the job's epsilons)
-    resamples: int = 10_000  # bootstrap and permutation resamples per row
+    epsilon: float = above(0, default=0.1)  # the FGSM ε of the fig3.3 row (one of the job's epsilons)
+    resamples: int = at_least(1, default=10_000)  # bootstrap and permutation resamples per row
 
 
 CLAIMS = {

@@ -17,7 +17,7 @@ import torch
 from ela.models.gst.iir import fit_gaussian, select_in_domain_with_scores
 from ela.models.text import WordTokenizer
 from ela.orchestration.commands.pretrain_clip import clip_checkpoint
-from ela.orchestration.gst.config import GSTConfig
+from ela.orchestration.gst.config import GSTConfig, role_params
 from ela.orchestration.gst.findings import (
     ABLATIONS,
     UNITS,
@@ -51,6 +51,8 @@ BASELINE_UNITS = "eval/baselines.json"  # the reference rankings' per-round unit
 class GSTJob(StagedJob):
     name = "gst"
     cfg: GSTConfig
+    # resume=<run id> findings.no_ppl=<id> ...: a finished job recomputes its findings with other runs' ids
+    resume_may_change = (*StagedJob.resume_may_change, "findings")
 
     def __init__(self, cfg: GSTConfig):
         super().__init__(cfg)
@@ -92,13 +94,15 @@ class GSTJob(StagedJob):
         """Teacher, questioner, the GST iterations and the attacks with training seed ``seed + k`` (stage
         names prefixed ``seed<k>/`` beyond the first); returns the teacher's and students' VisDial rows."""
         cfg, p = self.cfg, _prefix(k)
-        self.stage(f"{p}teacher", lambda: self.train("teacher", "teacher", k))
-        self.stage(f"{p}questioner", lambda: self.train("questioner", "questioner", k))
+        for role in ("teacher", "questioner"):
+            self.stage(f"{p}{role}", lambda role=role: self.train(role, role, k), role_params(cfg, role, k))
         teacher = self.state[f"{p}teacher"]["checkpoint"]
-        rows = {"teacher": self.stage(f"{p}eval/teacher", lambda: self.evaluate(teacher, f"{p}teacher"))}
+        rows = {"teacher": self.stage(f"{p}eval/teacher", lambda: self.evaluate(teacher, f"{p}teacher"),
+                                      {"model": "teacher", "iteration": 0})}  # fmt: skip
         self.stage(f"{p}check/teacher", lambda: self.offline_check(k))  # before the silver is generated
         for it in range(1, cfg.iterations + 1):
-            self.stage(f"{p}iter{it}", lambda it=it, t=teacher: self.iteration(it, t, k), {"iteration": it})
+            params = {"iteration": it, "teacher": f"student-iter{it - 1}" if it > 1 else "teacher"}
+            self.stage(f"{p}iter{it}", lambda it=it, t=teacher: self.iteration(it, t, k), params)
             rows[f"student-iter{it}"] = self.state[f"{p}iter{it}/evaluate"]
             teacher = self.state[f"{p}iter{it}/student"]["checkpoint"]
         if cfg.robustness:
@@ -357,7 +361,6 @@ class GSTJob(StagedJob):
         def generate() -> dict:
             make = lambda slot: GenerationActor.remote(store, questioner, teacher, cfg.sampling, self.regions)  # noqa: E731
             start = time.perf_counter()
-            seed = cfg.seed * 7919 + it * 104729 + k * 15_485_863
             report = self.fleet(f"generate {p}iter{it}", make, "generate_shard", list(range(len(shards))),
                                 cfg.actors, lambda i: store.is_done(silver, i),
                                 lambda i: (silver, i, shards[i], cfg.rounds, seed))  # fmt: skip
@@ -373,13 +376,20 @@ class GSTJob(StagedJob):
                 kept, total = kept + flt.stats["kept"], total + flt.stats["total"]
             return {"kept": kept, "total": total, "kept_fraction": kept / max(1, total)}
 
-        name = f"{p}iter{it}"
-        self.stage(f"{name}/generate", generate)
-        self.stage(f"{name}/filter", filter_silver)
+        name, seed = f"{p}iter{it}", cfg.seed * 7919 + it * 104729 + k * 15_485_863
+        generated = {"iteration": it, "images": len(images), "shards": len(shards), "rounds": cfg.rounds,
+                     "seed": seed, "sampling": dataclasses.asdict(cfg.sampling)}  # fmt: skip
+        self.stage(f"{name}/generate", generate, generated)
+        self.stage(f"{name}/filter", filter_silver, {"iteration": it, "ppl": cfg.ppl, "tau": cfg.tau})
         so_far = tuple(f"filtered/{p}iter{i}" for i in range(1, it + 1))  # silver accumulates (§3.3)
-        self.stage(f"{name}/student", lambda: self.train("student", f"student-iter{it}", k, so_far))
+        its, state = range(1, it + 1), self.state  # the silver so far: what the student learns from
+        counts = {"silver_dialogs": sum(state[f"{p}iter{i}/generate"]["silver_dialogs"] for i in its),
+                  "silver_rounds_kept": sum(state[f"{p}iter{i}/filter"]["kept"] for i in its)}  # fmt: skip
+        self.stage(f"{name}/student", lambda: self.train("student", f"student-iter{it}", k, so_far),
+                   role_params(cfg, "student", k, it) | counts)  # fmt: skip
         student = self.state[f"{name}/student"]["checkpoint"]
-        self.stage(f"{name}/evaluate", lambda: self.evaluate(student, f"{p}student-iter{it}"))
+        self.stage(f"{name}/evaluate", lambda: self.evaluate(student, f"{p}student-iter{it}"),
+                   {"model": f"student-iter{it}", "iteration": it})  # fmt: skip
         self.stage(f"{name}/samples", lambda: self.samples(it, teacher, k))
         self.stage(f"{name}/judge", lambda: self.judge(it, teacher, k))
         return _metric_view(self.state[f"{name}/evaluate"])

@@ -4,10 +4,12 @@ overrides, and the checks no type can make."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from ela.models.clip.model import ClipConfig
 from ela.models.prograsp.pragmatic import PragmaticConfig
 from ela.orchestration.job import JobConfig, load_job_config
+from ela.platform.checks import at_least, non_empty, probability
 from ela.platform.config import ConfigError
 from ela.sim.prograsp.grasping import GraspConfig
 from ela.workers.prograsp.evaluator import EvalConfig
@@ -19,15 +21,30 @@ SIZE_KEYS = {"val": "val", "test-seen": "test_seen", "test-unseen": "test_unseen
              "test-cluttered": "test_cluttered"}  # split -> its key under sizes  # fmt: skip
 
 
+# each module's own switches in ModuleTrainConfig, logged on its MLflow run beside the shared ones
+MODULE_KEYS = {"vg": ("vg_epochs", "vg_hidden", "vg_match"),
+               "qgen": ("dialog_epochs", "qgen_questions", "d_model"),
+               "aint": ("dialog_epochs", "counterfactual", "aint_match", "d_model")}  # fmt: skip
+
+
+def module_params(module: str, cfg: ModuleTrainConfig) -> dict[str, Any]:
+    """The MLflow params of ``module``'s training run (vg, qgen, aint): its name, its epochs and switches
+    (:data:`MODULE_KEYS`), and the optimizer's settings and seed, which the modules share."""
+    own = {key: getattr(cfg, key) for key in MODULE_KEYS[module]}
+    epochs = own.pop("vg_epochs" if module == "vg" else "dialog_epochs")
+    return {"module": module, "epochs": epochs, **own, "batch_size": cfg.batch_size, "lr": cfg.lr,
+            "weight_decay": cfg.weight_decay, "seed": cfg.seed}  # fmt: skip
+
+
 @dataclass
 class IMDialSimSizes:
     """Records per IM-Dial-sim split (the paper's IM-Dial: 400 / 100 / 100 / 100 / 100)."""
 
-    train: int = 400  # records with dialogs the modules learn from
-    val: int = 100  # records with dialogs (GDH and the Fig. 4.5 sweep run here)
-    test_seen: int = 100  # test-seen: no dialogs, seen categories
-    test_unseen: int = 100  # test-unseen: the target is of a held-out category
-    test_cluttered: int = 100  # test-cluttered: more objects, packed and stacked
+    train: int = at_least(1, default=400)  # records with dialogs the modules learn from
+    val: int = at_least(0, default=100)  # records with dialogs (GDH, the Fig. 4.5 sweep; 0: not evaluated)
+    test_seen: int = at_least(0, default=100)  # test-seen: no dialogs, seen categories (0: not evaluated)
+    test_unseen: int = at_least(0, default=100)  # test-unseen: held-out target category (0: not evaluated)
+    test_cluttered: int = at_least(0, default=100)  # test-cluttered: more objects, packed (0: not evaluated)
 
     def as_splits(self) -> dict[str, int]:
         return {"train": self.train, "val": self.val, "test-seen": self.test_seen,
@@ -38,7 +55,7 @@ class IMDialSimSizes:
 class PrograspEvalConfig(JobConfig):
     experiment: str = "prograsp"  # MLflow experiment
     sizes: IMDialSimSizes = field(default_factory=IMDialSimSizes)  # records per split
-    image_size: int = 128  # px, square IM-Dial-sim images
+    image_size: int = at_least(1, default=128)  # px, square IM-Dial-sim images
     data_dir: str = ""  # an IM-Dial-sim directory made earlier (split JSON, images, scenes) to use instead
     # the backbone of the crop and text features: pretrained=ela-sim is the tiny CLIP pretrained on the
     # sim's pairs (built once, cached); else an open_clip tag, a file, or "" for a seeded random init
@@ -47,14 +64,15 @@ class PrograspEvalConfig(JobConfig):
     train: ModuleTrainConfig = field(default_factory=ModuleTrainConfig)  # VG, Q-gen, A-int training
     pragmatic: PragmaticConfig = field(default_factory=PragmaticConfig)  # Algorithm 1: T and λ (0.9 best)
     eval: EvalConfig = field(default_factory=EvalConfig)  # the modules at test time (rounds: pragmatic's T)
-    sweep_lams: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0])  # Fig. 4.5
+    # Fig. 4.5
+    sweep_lams: list[float] = non_empty(probability(), factory=lambda: [0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0])
     online: OnlineEvalConfig = field(default_factory=OnlineEvalConfig)  # Table 4.5's episodes
     grasp: GraspConfig = field(default_factory=GraspConfig)  # how the online episodes grasp a box
-    actors: int = 2  # evaluation actors (offline and online)
-    shard_size: int = 20  # records per evaluation shard
+    actors: int = at_least(1, default=2)  # evaluation actors (offline and online)
+    shard_size: int = at_least(1, default=20)  # records per evaluation shard
     # trainings of the three modules, seeds seed, seed + 1, ...: each is evaluated offline and online
     # on the same records and scenes, and the findings pool them (the data and CLIP are shared)
-    seeds: int = 1
+    seeds: int = at_least(1, default=1)
 
 
 def parse(argv: list[str]) -> PrograspEvalConfig:
@@ -64,30 +82,16 @@ def parse(argv: list[str]) -> PrograspEvalConfig:
 
 def check(cfg: PrograspEvalConfig) -> PrograspEvalConfig:
     """``cfg`` with T (``pragmatic.rounds``) and the job's seed in the components that use them, if the
-    values that no type says are sound; else a ConfigError naming the key."""
-    sizes = cfg.sizes.as_splits()
-    if cfg.online.episodes < 0:
-        raise ConfigError(f"online.episodes: expected 0 or more, got {cfg.online.episodes}",
-                          "online.episodes", cfg.online.episodes, "an int >= 0")  # fmt: skip
+    values that no field's range can say (one bounding another) are sound; else a ConfigError naming
+    the key."""
+    sizes = cfg.sizes.as_splits()  # every value is in its field's range already (load_config)
     if cfg.online.episodes > sizes["test-seen"] and not cfg.data_dir:
         raise ConfigError(
             f"online.episodes={cfg.online.episodes}: the online scenes come from test-seen, which has "
             f"sizes.test_seen={sizes['test-seen']} records",
             "online.episodes", cfg.online.episodes, f"at most sizes.test_seen ({sizes['test-seen']})",
         )  # fmt: skip
-    if not 0.0 <= cfg.online.non_ambiguous <= 1.0:
-        value = cfg.online.non_ambiguous
-        raise ConfigError(f"online.non_ambiguous: expected a fraction in [0, 1], got {value}",
-                          "online.non_ambiguous", value, "a float in [0, 1]")  # fmt: skip
-    if not 0.0 <= cfg.pragmatic.lam <= 1.0:
-        raise ConfigError(f"pragmatic.lam: expected λ in [0, 1], got {cfg.pragmatic.lam}",
-                          "pragmatic.lam", cfg.pragmatic.lam, "a float in [0, 1]")  # fmt: skip
-    if cfg.seeds < 1:
-        raise ConfigError(f"seeds: expected 1 or more trainings, got {cfg.seeds}", "seeds", cfg.seeds,
-                          "an int >= 1")  # fmt: skip
     T = cfg.pragmatic.rounds
-    if T < 1:
-        raise ConfigError(f"pragmatic.rounds: expected T >= 1, got {T}", "pragmatic.rounds", T, "an int >= 1")
     if cfg.eval.rounds not in (T, EvalConfig().rounds):  # set by hand: T has one key
         raise ConfigError(f"eval.rounds={cfg.eval.rounds}: T is pragmatic.rounds (now {T}); set that instead",
                           "eval.rounds", cfg.eval.rounds, f"pragmatic.rounds={cfg.eval.rounds}")  # fmt: skip

@@ -25,10 +25,11 @@ from rich.console import Console
 from ela.orchestration.commands.pretrain_clip import clip_checkpoint
 from ela.orchestration.findings import FindingsReport
 from ela.orchestration.job import StagedJob
-from ela.orchestration.prograsp.config import EVAL_SPLITS, SIZE_KEYS, PrograspEvalConfig
+from ela.orchestration.prograsp.config import EVAL_SPLITS, SIZE_KEYS, PrograspEvalConfig, module_params
 from ela.orchestration.prograsp.findings import check_text, prograsp_findings
 from ela.orchestration.prograsp.report import (
     ONLINE_NAMES,
+    PRAGMATIC,
     accuracy_table,
     answer_shares,
     answers_table,
@@ -103,17 +104,18 @@ class PrograspJob(StagedJob):
     def train_and_evaluate(self, k: int, clip: str) -> tuple[dict, dict | None, dict]:
         """Training seed ``k``'s stages: train → check → evaluate → eval-<split> (→ sweep, first seed
         only) → online; returns its tables (``report``'s input)."""
-        p = self.prefix(k)
-        ckpts = self.stage(f"{p}train", lambda: self.train(clip, k))
+        p, seed = self.prefix(k), {"seed": self.cfg.seed + k}
+        ckpts = self.stage(f"{p}train", lambda: self.train(clip, k), seed)
         if "val" in self.splits():
-            self.stage(f"{p}check", lambda: self.check(clip, ckpts, k))
-        self.stage(f"{p}evaluate", lambda: self.evaluate(clip, ckpts, k))
-        results = {s: self.stage(f"{p}eval-{s}", lambda s=s: self.summarize(s, k)) for s in self.splits()}
+            self.stage(f"{p}check", lambda: self.check(clip, ckpts, k), seed)
+        self.stage(f"{p}evaluate", lambda: self.evaluate(clip, ckpts, k), seed)
+        results = {s: self.stage(f"{p}eval-{s}", lambda s=s: self.summarize(s, k), {"split": s, **seed})
+                   for s in self.splits()}  # fmt: skip
         if k == 0 and "val" in results:
-            self.stage("sweep", self.sweep)
+            self.stage("sweep", self.sweep, {"split": "val", "T": self.cfg.pragmatic.rounds})
         online = None
         if self.cfg.online.episodes > 0:
-            online = self.stage(f"{p}online", lambda: self.online(clip, ckpts, k))["methods"]
+            online = self.stage(f"{p}online", lambda: self.online(clip, ckpts, k), seed)["methods"]
         answers = {s: r["answers"] for s, r in results.items() if "answers" in r}
         return {s: r["methods"] for s, r in results.items()}, online, answers
 
@@ -139,7 +141,7 @@ class PrograspJob(StagedJob):
 
     def train(self, clip: str, k: int = 0) -> dict:
         """VG, Q-gen and A-int of seed ``k`` at once (one task each, seed ``seed + k``); each module's
-        metrics in its own nested run."""
+        params, metrics, per-epoch loss (``train/loss``) and checkpoint in its own nested run."""
         cfg = replace(self.cfg.train, seed=self.cfg.seed + k)
         paths = {m: self.store.path("checkpoints", f"{self.prefix(k)}{m}.pt") for m in MODULES}
         task = train_module_task.options(num_cpus=cfg.threads)  # the CPUs its torch threads use
@@ -148,7 +150,8 @@ class PrograspJob(StagedJob):
         out = {}
         for module, ref in refs.items():
             metrics = ray.get(ref)
-            self.log_run(module, metrics)
+            self.log_run(module, {**metrics, "checkpoint": paths[module]}, module_params(module, cfg))
+            metrics.pop("history", None)
             self.say(f"train {module}: {metrics}")
             out[module] = paths[module]
         return out
@@ -213,7 +216,10 @@ class PrograspJob(StagedJob):
         self.tracker.log_text(json.dumps(outcomes), f"outcomes/{split}.json")
         methods = split_results(rows, T, lam)
         for method, metrics in methods.items():
-            self.log_run(method, metrics, {"split": split, "T": T})
+            params = {"method": method, "split": split, "T": T}
+            if method in PRAGMATIC:  # the λ its choice of r̂ uses (Algorithm 1, line 7)
+                params["lam"] = lam if PRAGMATIC[method] is None else PRAGMATIC[method]
+            self.log_run(method, metrics, params)
         answers = answer_shares(rows)
         self.tracker.log_metrics({f"answers_{k}": v for k, v in answers.items()})
         self.tracker.log_text(_dialogs_text(rows[:10], lam), f"samples/{split}.txt")
@@ -262,7 +268,7 @@ class PrograspJob(StagedJob):
         methods = {}
         for method, name in ONLINE_NAMES.items():
             methods[name] = summarize([r for r in rows if r["method"] == method])
-            params = {"episodes": n, "non_ambiguous_scenes": single}
+            params = {"method": name, "episodes": n, "non_ambiguous_scenes": single}
             if method in ("literal", "prograsp"):  # SilentGrasp and the random proposal ask nothing
                 params.update(T=T, lam=0.0 if method == "literal" else lam)
             self.log_run(name, online_metrics(methods[name]), params)

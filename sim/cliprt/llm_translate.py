@@ -19,6 +19,7 @@ import urllib.request
 import warnings
 from dataclasses import dataclass
 
+from ela.platform.checks import above, at_least
 from ela.sim.cliprt.translate import COMMAND_LEN, MAX_ANGLE_DEG, RuleTranslator, Translation
 
 # The text prompt for language-based teleoperation, Figure 5.4 of the dissertation, verbatim.
@@ -102,10 +103,11 @@ class LLMTranslatorConfig:
     base_url: str = "http://127.0.0.1:8000/v1"  # OpenAI-compatible root; <base_url>/chat/completions
     model: str = "gpt-4o-mini"  # the "model" field of the request
     api_key_env: str = "OPENAI_API_KEY"  # environment variable holding the key; unset = no header
-    timeout_s: float = 30.0  # seconds for the whole request (connect + answer)
+    timeout_s: float = above(0, default=30.0)  # seconds for the whole request (connect + answer)
     fallback_to_rules: bool = False  # on any failure, warn and use RuleTranslator instead of raising
-    temperature: float = 0.0  # sampling temperature sent with the request (0 = deterministic)
-    max_tokens: int = 64  # answer length cap, tokens; seven numbers need about 40
+    # sampling temperature sent with the request (0 = deterministic)
+    temperature: float = at_least(0, default=0.0)
+    max_tokens: int = at_least(1, default=64)  # answer length cap, tokens; seven numbers need about 40
 
 
 def fill_prompt(supervision: str) -> str:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ela.platform.checks import at_least, probability
 from ela.sim.cliprt.actions import AXES, POSITION_STEPS_M, ROTATION_STEPS_DEG, Vocabulary
 
 ARM_DIMS = 6  # dx, dy, dz (m); droll, dpitch, dyaw (deg)
@@ -202,18 +203,22 @@ def arrays_from_actions(
 class StdConfig:
     """How STD augments one demonstration (§5.3.3)."""
 
-    trajectories: int = 3  # augmented trajectories per demonstration (the paper adds 3)
-    recovery_window: int = 3  # K: the deviation happens within the last K steps before a waypoint
-    recovery_prob: float = 1.0  # chance that a segment gets one deviate-then-recover
-    split_prob: float = 0.3  # chance that a vocabulary step is cut into smaller steps (10 cm -> 2 x 5 cm)
-    deviation_max_m: float = 0.05  # largest translation used as a deviation, m
-    deviation_max_deg: float = 15.0  # largest rotation used as a deviation, deg
+    trajectories: int = at_least(0, default=3)  # augmented trajectories per demonstration (the paper adds 3)
+    # K: the deviation happens within the last K steps before a waypoint
+    recovery_window: int = at_least(1, default=3)
+    recovery_prob: float = probability(default=1.0)  # chance that a segment gets one deviate-then-recover
+    # chance that a vocabulary step is cut into smaller steps (10 cm -> 2 x 5 cm)
+    split_prob: float = probability(default=0.3)
+    deviation_max_m: float = at_least(0, default=0.05)  # largest translation used as a deviation, m
+    deviation_max_deg: float = at_least(0, default=15.0)  # largest rotation used as a deviation, deg
     # "shuffle": any order; "lift_first": rises first, descents last in each segment (keeps clearance);
     # "alternate": attempts alternate lift_first, shuffle, ... (tasks differ in which one works)
     order: str = "alternate"
     deviate_down: bool = False  # allow downward deviations (False: deviations never press into objects)
-    attempts: int = 3  # plans tried per trajectory until one succeeds (the paper repeats until success)
-    seed: int = 0  # base seed; trajectory i, attempt j of a demonstration uses seed + i + 1000 * j
+    # plans tried per trajectory until one succeeds (the paper repeats until success)
+    attempts: int = at_least(1, default=3)
+    # base seed; trajectory i, attempt j of a demonstration uses seed + i + 1000 * j
+    seed: int = at_least(0, default=0)
 
 
 @dataclass(frozen=True)

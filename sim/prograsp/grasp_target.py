@@ -22,15 +22,19 @@ from typing import Any
 
 import numpy as np
 
+from ela.platform.checks import above, at_least
+
 
 @dataclass
 class GraspTargetConfig:
     """How OG turns a box and a point cloud into a 3-D target."""
 
-    plane_threshold: float = 0.005  # metres: a point this close to the table plane is a plane inlier
-    ransac_iterations: int = 200  # plane hypotheses RANSAC tries
-    min_object_points: int = 10  # fewer off-plane points than this is an error (nothing to grasp)
-    seed: int = 0  # seed of RANSAC's sampling
+    # metres: a point this close to the table plane is a plane inlier
+    plane_threshold: float = above(0, default=0.005)
+    ransac_iterations: int = at_least(1, default=200)  # plane hypotheses RANSAC tries
+    # fewer off-plane points than this is an error (nothing to grasp)
+    min_object_points: int = at_least(1, default=10)
+    seed: int = at_least(0, default=0)  # seed of RANSAC's sampling
 
 
 def depth_points(depth: np.ndarray, K: np.ndarray, pose: np.ndarray | None = None) -> np.ndarray:

@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 from scipy import ndimage
 
+from ela.platform.checks import above, at_least, fraction
 from ela.sim.prograsp.grasp_target import (
     GraspTargetConfig,
     depth_points,
@@ -42,17 +43,23 @@ from ela.sim.world.scene import TABLE_TOP_Z
 class GraspConfig:
     """How a box becomes a grasp and how the grasp is judged."""
 
-    approach_height: float = 0.08  # m, the pre-grasp TCP is this far above the object's top
-    lift_height: float = 0.15  # m, the TCP rises this far after closing
-    min_lift: float = 0.03  # m, the object's lowest point must end this far above the table
-    hold_steps: int = 250  # physics steps (2 ms each) held still after the lift before judging
-    top_band: float = 0.015  # m, points this close below the top give the object's centre seen from above
-    top_quantile: float = 0.98  # quantile of the off-plane heights taken as the object's top (robust)
-    palm_clearance: float = 0.006  # m, the palm stays this far above the object's top at closing
+    approach_height: float = above(0, default=0.08)  # m, the pre-grasp TCP is this far above the object's top
+    lift_height: float = above(0, default=0.15)  # m, the TCP rises this far after closing
+    # m, the object's lowest point must end this far above the table
+    min_lift: float = at_least(0, default=0.03)
+    # physics steps (2 ms each) held still after the lift before judging
+    hold_steps: int = at_least(1, default=250)
+    # m, points this close below the top give the object's centre seen from above
+    top_band: float = above(0, default=0.015)
+    # quantile of the off-plane heights taken as the object's top (robust)
+    top_quantile: float = fraction(default=0.98)
+    # m, the palm stays this far above the object's top at closing
+    palm_clearance: float = at_least(0, default=0.006)
     min_grasp_z: float = (
         0.02  # m, the TCP never goes lower (the arm's workspace floor; fingertips 1.5 cm below)
     )
-    cluster_cell: float = 0.006  # m, grid of the seen-from-above grouping that keeps the box's main object
+    # m, grid of the seen-from-above grouping that keeps the box's main object
+    cluster_cell: float = above(0, default=0.006)
     align_wrist: bool = True  # turn the wrist so the fingers close across the object's short side
     target: GraspTargetConfig = field(
         default_factory=GraspTargetConfig

@@ -263,12 +263,17 @@ class Arm:
 
     def home(self) -> None:
         """Put the arm at home (pointing down above the table centre), gripper open, at rest."""
-        self.data.qpos[self._qadr] = home_q()
-        self.data.qpos[self._fqadr] = FINGER_OPEN
+        self.set_joints(np.array(home_q()), 1.0)
+
+    def set_joints(self, q: np.ndarray, gripper: float) -> None:
+        """Put the arm kinematically at joints ``q`` [6] rad, gripper ``gripper`` (1 open, 0 closed),
+        at rest with the actuators' targets there too; runs mj_forward, steps no physics."""
+        self.data.qpos[self._qadr] = q
+        self.data.qpos[self._fqadr] = gripper * FINGER_OPEN
         self.data.qvel[self._vadr] = 0.0
         self.data.qvel[self._fvadr] = 0.0
-        self.data.ctrl[self._act] = home_q()
-        self.data.ctrl[self._grip_act] = FINGER_OPEN
+        self.data.ctrl[self._act] = q
+        self.data.ctrl[self._grip_act] = gripper * FINGER_OPEN
         mujoco.mj_forward(self.model, self.data)
         self._ref = None
 

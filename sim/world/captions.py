@@ -1,8 +1,10 @@
-"""Captions from a scene graph, in varied phrasing: objects, colours, counts and relations.
+"""Captions from a scene graph, in varied phrasing: objects, colours, counts, relations and the gripper.
 
 The graph is ``Scene.graph()`` (sim/world/scene.py): ``objects`` with ``id``, ``name``, ``category``,
 ``color``, ``size``, ``box`` ([x1, y1, x2, y2] px or None) and ``visible``; ``relations`` as
-``{"subject", "relation", "object"}`` over object ids; ``table`` with ``color`` / ``texture``.
+``{"subject", "relation", "object"}`` over object ids; ``table`` with ``color`` / ``texture``; and,
+where the arm was posed for pretraining, ``gripper`` (``arm_pose.gripper_facts``: ``open``,
+``nearest`` object id and ``dir``, where that object lies from the gripper).
 Pure Python, no torch: CLIP pretraining pairs a rendered image with one of these strings.
 """
 
@@ -12,7 +14,24 @@ import random
 from collections import Counter
 
 NUMBER_WORDS = ["no", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten"]
-SCENE_TEMPLATES = ("list", "left_to_right", "count", "relation", "colours", "where")
+SCENE_TEMPLATES = ("list", "left_to_right", "count", "relation", "colours", "where", "gripper")
+# dir (where the object lies from the gripper) -> "<object> ... the gripper" / "the gripper ... <object>"
+OBJECT_FROM_GRIPPER = {"left": "left of", "right": "right of", "front": "in front of", "behind": "behind"}
+GRIPPER_FROM_OBJECT = {
+    "left": "to the right of",
+    "right": "to the left of",
+    "front": "behind",
+    "behind": "in front of",
+}
+GRIPPER_PHRASINGS = (
+    "the gripper is {state}, {g_rel} {the_o}",
+    "{the_o} is {o_rel} the gripper",
+    "the {state} gripper is {g_rel} {the_o}",
+    "{a_o} {o_rel} {a_state} gripper",
+    "{objects} and {a_state} gripper",
+)
+# relation -> its kind: the relation template draws a kind first ("on" and others are their own kind)
+RELATION_KIND = {"left of": "side", "right of": "side", "behind": "depth", "in front of": "depth"}
 CROP_TEMPLATES = ("{ao}", "a photo of {ao}", "{ao} on a table", "a close-up of {ao}", "{o}")
 
 
@@ -91,14 +110,49 @@ def _table_phrase(graph: dict) -> str:
     return "the " + " ".join([*words, "table"]) if words else "the table"
 
 
-def _relation_phrase(graph: dict, rng: random.Random) -> str:
+def _relation_phrase(graph: dict, rng: random.Random) -> tuple[str, set]:
+    """One relation between visible objects and the ids it names; its kind (left/right, behind/in
+    front, on) drawn first, so that depth relations are as common as side ones."""
     by_id = {o.get("id"): o for o in visible_objects(graph)}
     relations = [r for r in graph.get("relations", []) if r["subject"] in by_id and r["object"] in by_id]
     if not relations:
-        return ""
-    rel = rng.choice(relations)
+        return "", set()
+    kinds: dict[str, list[dict]] = {}
+    for r in relations:
+        kinds.setdefault(RELATION_KIND.get(r["relation"], r["relation"]), []).append(r)
+    rel = rng.choice(kinds[rng.choice(sorted(kinds))])
     subject, obj = describe(by_id[rel["subject"]]), describe(by_id[rel["object"]])
-    return f"{article(subject)} {str(rel['relation']).replace('_', ' ')} {article(obj)}"
+    phrase = f"{article(subject)} {str(rel['relation']).replace('_', ' ')} {article(obj)}"
+    return phrase, {rel["subject"], rel["object"]}
+
+
+def _gripper_near(graph: dict) -> tuple[dict, str] | None:
+    """(the visible object nearest the gripper, where it lies from the gripper), or None when the
+    graph has no gripper entry or its nearest object is not visible."""
+    gripper = graph.get("gripper") or {}
+    near = next((o for o in visible_objects(graph) if o.get("id") == gripper.get("nearest")), None)
+    where = gripper.get("dir")
+    return (near, where) if near is not None and where in OBJECT_FROM_GRIPPER else None
+
+
+def _gripper_phrase(graph: dict, rng: random.Random, phrases: list[str]) -> str:
+    """A caption of where the gripper is from its nearest visible object and whether it is open
+    (``GRIPPER_PHRASINGS``); "" when ``_gripper_near`` finds none."""
+    found = _gripper_near(graph)
+    if found is None:
+        return ""
+    near, where = found
+    state = "open" if graph["gripper"].get("open") else "closed"
+    obj = describe(near, with_size=rng.random() < 0.2)
+    return rng.choice(GRIPPER_PHRASINGS).format(
+        state=state,
+        a_state=article(state),
+        the_o="the " + obj,
+        a_o=article(obj),
+        g_rel=GRIPPER_FROM_OBJECT[where],
+        o_rel=OBJECT_FROM_GRIPPER[where],
+        objects=", ".join(rng.sample(phrases, len(phrases))),
+    )
 
 
 def canonical_caption(graph: dict) -> str:
@@ -114,7 +168,9 @@ def scene_caption(graph: dict, rng: random.Random, template: str | None = None) 
     objects = visible_objects(graph)
     if not objects:
         return canonical_caption(graph)
-    template = template or rng.choice(SCENE_TEMPLATES)
+    if template is None:  # the gripper template only where the graph can say where the gripper is
+        usable = [t for t in SCENE_TEMPLATES if t != "gripper" or _gripper_near(graph)]
+        template = rng.choice(usable)
     if template not in SCENE_TEMPLATES:
         raise ValueError(f"caption template {template!r} unknown; known: {SCENE_TEMPLATES}")
     phrases = [article(describe(o, with_size=rng.random() < 0.2)) for o in objects]
@@ -127,9 +183,11 @@ def scene_caption(graph: dict, rng: random.Random, template: str | None = None) 
         n = NUMBER_WORDS[min(len(objects), 10)]
         return f"{n} object{'s' if len(objects) > 1 else ''} on the table: {_count_phrase(objects)}"
     if template == "relation":
-        relation = _relation_phrase(graph, rng)
-        others = [p for p in phrases if p not in relation] if relation else phrases
+        relation, named = _relation_phrase(graph, rng)
+        others = [p for p, o in zip(phrases, objects, strict=True) if o.get("id") not in named]
         return relation + (f", with {join_and(others)}" if relation and others else "") or join_and(phrases)
+    if template == "gripper":
+        return _gripper_phrase(graph, rng, phrases) or canonical_caption(graph)
     if template == "colours":
         colours = sorted({colour_word(o) for o in objects if colour_word(o)})
         return f"{join_and(colours) or 'plain'} things on the table: {_count_phrase(objects)}"

@@ -64,6 +64,28 @@ def test_create_clip_returns_model_preprocess_and_tokenizer(tiny):
     assert text.shape == (2, 128)
 
 
+@pytest.mark.parametrize(
+    ("name", "size", "tokens"),
+    [("ela-tiny", 128, 64), ("ela-tiny-p8", 96, 144), ("ela-conv", 128, 16)],
+)
+def test_every_ela_architecture_embeds_saves_and_reloads(name, size, tokens, tmp_path):
+    torch.manual_seed(0)
+    cfg = ClipConfig(name=name, image_size=size)
+    model, _, _ = create_clip(cfg)
+    images = _images(2)
+    out = encode_images(model, images, patches=True)
+    assert out["global"].shape == (2, 128) and out["patch"].shape == (2, tokens, 128)
+    # the pooled feature is what encode_image gives: the spatial-token path does not change it
+    pooled = encode_images(model, images)["global"]
+    np.testing.assert_allclose(out["global"], pooled, atol=1e-5)
+    if name == "ela-conv":  # a conv tower's tokens differ between cells: they carry where things are
+        assert np.abs(out["patch"][0] - out["patch"][0].mean(0)).mean() > 1e-3
+    path = save_checkpoint(model, cfg, tmp_path / f"{name}.pt")
+    again, _, _, loaded = load_clip(path)
+    assert loaded.name == name
+    np.testing.assert_allclose(encode_images(again, images)["global"], pooled, atol=1e-5)
+
+
 def test_checkpoint_round_trips_with_its_config(tiny, tmp_path):
     model, _, tokenizer = tiny
     path = save_checkpoint(model, ClipConfig(), tmp_path / "tiny.pt", meta={"steps": 3})

@@ -176,6 +176,19 @@ def test_verdicts_on_constructed_intervals():
     assert verdict(-0.3, -0.1, -1) == "reproduced"
     assert verdict(-0.3, -0.1, +1) == "contradicted"
     assert verdict(-0.1, 0.3, +1) == verdict(0.0, 0.3, +1) == verdict(0.0, 0.0, -1) == "inconclusive"
+    # a side needs the test too: an interval that excludes 0 with p above 1 - confidence is not enough
+    assert verdict(0.1, 0.3, +1, p_value=0.03) == "reproduced"
+    assert verdict(0.1, 0.3, +1, p_value=0.077) == verdict(-0.3, -0.1, +1, p_value=0.2) == "inconclusive"
+    assert verdict(0.1, 0.3, +1, p_value=0.08, confidence=0.9) == "reproduced"
+
+
+def test_a_few_paired_binary_units_cannot_reproduce_on_the_bootstrap_alone():
+    # 4 discordant pairs all for a: the bootstrap interval excludes 0, the exact McNemar p is 0.125
+    a = np.r_[np.ones(4), np.ones(6), np.zeros(6)].astype(bool)
+    b = np.r_[np.zeros(4), np.ones(6), np.zeros(6)].astype(bool)
+    finding = compare(a, b, +1, test="mcnemar")
+    assert finding.low > 0 and finding.p_value == pytest.approx(0.125)
+    assert finding.verdict == "inconclusive"
 
 
 def test_compare_gives_the_verdict_the_data_supports():

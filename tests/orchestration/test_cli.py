@@ -7,7 +7,6 @@ import ast
 import importlib
 import subprocess
 import sys
-import time
 import tomllib
 from importlib.metadata import version
 from pathlib import Path
@@ -16,6 +15,7 @@ import pytest
 
 from ela.orchestration.cli import COMMANDS, DISTRIBUTION, main
 from ela.orchestration.commands.help_text import config_keys, static_configure
+from ela.platform.config import list_presets
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG_COMMANDS = [name for name, command in COMMANDS.items() if command.config]
@@ -31,7 +31,7 @@ def test_version_is_the_installed_distributions(capsys):
 
 
 def test_there_are_config_commands():
-    assert {"pretrain-clip", "cliprt"} <= set(CONFIG_COMMANDS)
+    assert {"pretrain-clip", "gst", "prograsp", "cliprt"} <= set(CONFIG_COMMANDS)  # the jobs too
 
 
 @pytest.mark.parametrize("name", CONFIG_COMMANDS)
@@ -41,17 +41,16 @@ def test_config_help_lists_presets_and_keys_without_torch_or_ray(name):
         f"main([{name!r}, '--help'])\n"
         f"print('HEAVY', sorted(m for m in {HEAVY!r} if m in sys.modules))\n"
     )
-    start = time.monotonic()
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    took = time.monotonic() - start
     assert out.returncode == 0, out.stderr
+    # neither torch nor ray imported: that is what keeps --help under a second (importing them: 8-15 s)
     assert out.stdout.rstrip().endswith("HEAVY []"), out.stdout[-500:]
-    assert took < 10, f"ela {name} --help took {took:.1f} s"  # ~0.5 s here; importing torch and ray: 8-15 s
     assert f"usage: ela {name}" in out.stdout and "overrides" in out.stdout
     command = COMMANDS[name]
     assert f"keys of {command.config.partition(':')[2]}" in out.stdout
     if command.presets:
-        assert "presets (preset=NAME" in out.stdout and "default, paper, smoke" in out.stdout
+        assert "presets (preset=NAME" in out.stdout
+        assert ", ".join(list_presets(command.presets)) in out.stdout
 
 
 def test_pretrain_clip_help_shows_the_factorys_defaults(capsys):
@@ -59,7 +58,8 @@ def test_pretrain_clip_help_shows_the_factorys_defaults(capsys):
     text = capsys.readouterr().out
     assert "--force" in text and "--preset PRESET" in text  # its flags, from its configure()
     assert "  clip.name: str = 'ela-tiny'  # open_clip architecture name" in text
-    assert "  train.threads: int = 2  # torch intra-op threads" in text  # TrainConfig(threads=2), not 0
+    assert "  train.threads: int = 0  # torch intra-op threads (0 = the CPUs the learner" in text
+    assert "  train.device: str = ''  # torch device to train on" in text
     assert "  train: TrainConfig  # the loop" in text
 
 

@@ -21,6 +21,7 @@ from ela.orchestration.cliprt.findings import (
 from ela.orchestration.cliprt.report import success_chart, summary_table, task_order
 from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
 from ela.platform.config import ConfigError
+from ela.platform.provenance import git_commit
 from ela.platform.store import RunStore
 from ela.sim.cliprt.actions import Vocabulary
 from ela.workers.cliprt.pretrain_data import COMMON_TASKS, read_sample_shards
@@ -35,7 +36,7 @@ def test_presets_load_and_tasks_reach_every_stage():
     default = parse(["preset=default"])
     assert len(default.tasks) == 14 and default.eval.trials >= 20  # issue 15: >= 20 trials per task
     assert parse(["preset=smoke", "seeds=3"]).seeds == 3
-    with pytest.raises(ConfigError, match="seeds: expected 1 or more"):
+    with pytest.raises(ConfigError, match="seeds=0: expected an integer >= 1"):
         parse(["preset=smoke", "seeds=0"])
     paper = parse(["preset=paper"])
     assert paper.model.clip.name == "ViT-H-14-378-quickgelu"
@@ -203,6 +204,29 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path, job_cluster) -> None
         assert [p.step for p in curve] == [1] and np.isfinite(curve[0].value)
     assert "train/loss" not in children["cliprt_zero"].data.metrics
     assert "train/loss" not in children["random"].data.metrics
+    # issue 20: what sets the variants apart is in their params (the MLflow compare view), every run
+    # says which commit made it, and each trained checkpoint is in its run's artifacts
+    params = {name: children[name].data.params for name in VARIANTS}
+    keys = set().union(*params.values())
+    differing = {k for k in keys if len({p.get(k) for p in params.values()}) > 1}
+    assert {
+        "variant",
+        "kind",
+        "action_text",
+        "std",
+        "finetune",
+        "language_supervision",
+        "train.loop",
+    } <= differing
+    assert params["cliprt_passive"]["std"] == "False" and params["cliprt"]["std"] == "True"
+    commit = git_commit().removesuffix("-dirty")
+    for run in [*children.values(), *parents]:
+        assert run.data.tags["mlflow.source.git.commit"] == commit and run.data.tags["ela.version"]
+    assert children["cliprt"].data.tags["mlflow.source.type"] == "JOB"
+    for name, files in [("cliprt", {"cliprt.pt"}), ("bc", {"bc.pt"}), ("cliprt_zero", set()),
+                        ("pretrain", {"pretrain.pt", "pretrain-backbone.pt"})]:  # fmt: skip
+        listed = client.list_artifacts(children[name].info.run_id, "checkpoints")
+        assert {Path(a.path).name for a in listed} == files
     # the offline check of every learned variant, said before its trials
     for name in LEARNED:
         assert {"heldout/accuracy", "heldout/majority", "heldout/margin_low"} <= set(

@@ -1,13 +1,15 @@
 """The GST job end to end on the smoke preset: a driver killed mid-job, then resumed in the same MLflow
-run through `ray job submit` on the cluster that `ela cluster up` started."""
+run through `ray job submit` on the cluster that `ela cluster up` started; the finished run resumed once
+more recomputes its findings and adds no run, and refuses another config."""
 
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
-from jobs import BIN, interrupt_after
+from jobs import BIN, REPO, interrupt_after
 from mlflow.tracking import MlflowClient
 
 from ela.orchestration.gst.findings import CLAIMS
@@ -50,6 +52,16 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     assert {"ndcg", "mrr", "r_at_1", "r_at_5", "r_at_10", "mean"} <= set(it.data.metrics)
     steps = {r.info.run_name: r for r in runs if r.data.tags.get("mlflow.parentRunId") == it.info.run_id}
     assert set(steps) == {"generate", "filter", "student", "evaluate", "samples", "judge"}
+    # issue 20: each training run says its role and iteration, holds its per-epoch loss and checkpoint
+    student, teacher = steps["student"], children["teacher"]
+    assert (student.data.params["role"], student.data.params["iteration"]) == ("student", "1")
+    assert int(student.data.params["silver_dialogs"]) == 16 and float(student.data.params["tau"]) == 50.0
+    assert teacher.data.params["role"] == "teacher" and it.data.params["teacher"] == "teacher"
+    for run in (student, teacher):
+        curve = client.get_metric_history(run.info.run_id, "train/loss")
+        assert [m.step for m in curve] == list(range(1, int(run.data.params["epochs"]) + 1))
+        listed = {a.path for a in client.list_artifacts(run.info.run_id, "checkpoints")}
+        assert len(listed) == 1 and run.data.tags["mlflow.source.git.commit"]
     judged = steps["judge"].data.metrics
     if judged["judged"] > 0:  # win + lose + tie cover every judged answer
         assert abs(judged["win"] + judged["lose"] + judged["tie"] - 1.0) < 1e-9
@@ -84,3 +96,23 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     tail = log[log.rindex("findings: gst") :]
     assert all(id in tail for id in CLAIMS)
     assert not any(line.startswith("[gst]") for line in tail.splitlines())
+
+    # The finished run resumed again: a config that differs is refused in one line before anything starts;
+    # with findings.* set (what docs/gst.md tells users to pass) every stage is skipped, the findings are
+    # recomputed and no MLflow run is added (issue 21: it used to add an empty iter1 run).
+    before = sorted((r.info.run_id, r.info.run_name) for r in runs)
+    again = [str(BIN / "python"), *driver, "iterations=2"]  # driver starts with the script
+    env = job_cluster.env_for(home)
+    refused = subprocess.run(again, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    said = [line for line in refused.stderr.splitlines() if line.startswith("[gst]")]
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr and len(said) == 1
+    assert f"resume={run_id}: the config differs" in said[0] and "iterations (started 1, now 2)" in said[0]
+    log = job_cluster.submit([*driver, f"findings.no_ppl={run_id}"], home, timeout=600)
+    assert "(resumed, finished earlier: only its report is made again)" in log
+    assert "iter1: done earlier, skipped" in log and "findings: gst" in log
+    client, runs = _runs(home)
+    assert sorted((r.info.run_id, r.info.run_name) for r in runs) == before
+    assert client.get_run(run_id).info.status == "FINISHED"
+    findings = json.loads((Path(store.root) / "report" / "findings.json").read_text())
+    no_ppl = {r["id"]: r for r in findings["rows"]}["t3.2/no-ppl"]
+    assert "ppl=true" in no_ppl["reason"]  # recomputed: it read the run named (itself, not an ablation)

@@ -1,7 +1,9 @@
 """The staged-job base on a tiny two-stage job, against the real MLflow sqlite store, zenoh and Ray:
 resume skips finished stages, stage runs nest, metric names are cleaned, progress reaches the bus; a
 SIGTERM ends the runs KILLED and a resume continues them; a resume redoes a stage whose shards changed;
-a taken hub port is said on stderr; and the three drivers choose the sim-pretrained CLIP the same way."""
+a taken hub port is said on stderr; the three drivers choose the sim-pretrained CLIP the same way, and
+refuse every value out of its range before any stage, in one line with exit status 2 from their entry
+points (resume=: test_resume.py)."""
 
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from mlflow.tracking import MlflowClient
 
 from ela.orchestration.job import JobConfig, StagedJob, metric_name, metrics_of
 from ela.platform.bus import Bus, BusConfig
-from ela.platform.config import ConfigError
+from ela.platform.config import ConfigError, list_presets
 from ela.platform.store import RunStore
 
 
@@ -33,6 +35,7 @@ class TinyConfig(JobConfig):
 
 class TinyJob(StagedJob):
     name = "tiny"
+    resume_may_change = (*StagedJob.resume_may_change, "fail")  # a resume continues a failed attempt
 
     def __init__(self, cfg: TinyConfig):
         super().__init__(cfg)
@@ -219,6 +222,7 @@ class ShardJob(StagedJob):
     """Stage "write" writes two shards; stage "read" adds up what they hold."""
 
     name = "shards"
+    resume_may_change = (*StagedJob.resume_may_change, "fail")
 
     def __init__(self, cfg: ShardConfig):
         super().__init__(cfg)
@@ -289,3 +293,58 @@ def test_component_configs_are_nodes_of_the_driver_trees() -> None:
         parsers["prograsp"](["preset=smoke", "eval.rounds=2"])  # T has one key
     with pytest.raises(ConfigError, match="pragmatic.lam"):
         parsers["prograsp"](["preset=smoke", "pragmatic.lam=1.5"])
+
+
+@pytest.mark.parametrize("driver", ["gst", "prograsp", "cliprt"])
+def test_every_preset_of_every_driver_is_within_the_ranges(driver: str) -> None:
+    presets = list_presets(driver)
+    assert {"default", "smoke", "paper"} <= set(presets)
+    for preset in presets:
+        assert _driver_parsers()[driver]([f"preset={preset}"]).preset == preset
+
+
+@pytest.mark.parametrize(
+    ("driver", "override", "expected"),
+    [
+        ("gst", "iterations=0", "an integer >= 1"),
+        ("gst", "iterations=-3", "an integer >= 1"),
+        ("gst", "tau=-1", "a finite number > 0"),
+        ("gst", "tau=nan", "a finite number > 0"),
+        ("gst", "gold_fraction=2", "a finite number in (0, 1]"),
+        ("gst", "data.train=-5", "an integer >= 1"),
+        ("gst", "shard_size=0", "an integer >= 1"),
+        ("gst", "actors=0", "an integer >= 1"),
+        ("gst", "dialog.batch_size=0", "an integer >= 1"),
+        ("gst", "dialog.lr=-1", "a finite number > 0"),
+        ("gst", "epsilons=[]", "a non-empty list of numbers > 0"),
+        ("prograsp", "actors=0", "an integer >= 1"),
+        ("prograsp", "pragmatic.lam=5", "a finite number in [0, 1]"),
+        ("prograsp", "eval.rounds=-2", "an integer >= 1"),
+        ("prograsp", "image_size=-1", "an integer >= 1"),
+        ("prograsp", "sizes.train=0", "an integer >= 1"),
+        ("prograsp", "online.non_ambiguous=1.5", "a finite number in [0, 1]"),
+        ("prograsp", "train.lr=-1", "a finite number > 0"),
+        ("cliprt", "tasks=[]", "a non-empty list"),
+        ("cliprt", "learner.lr=-1", "a finite number > 0"),
+        ("cliprt", "image_size=-1", "an integer >= 1"),
+        ("cliprt", "learner.batch_size=0", "an integer >= 1"),
+        ("cliprt", "learner.heldout_fraction=1", "a finite number in [0, 1)"),
+        ("cliprt", "eval.trials=0", "an integer >= 1"),
+        ("cliprt", "seed=-1", "an integer >= 0"),
+    ],
+)
+def test_a_driver_refuses_a_value_out_of_range_naming_the_key_and_the_range(driver, override, expected):
+    key = override.split("=", 1)[0]
+    with pytest.raises(ConfigError) as err:
+        _driver_parsers()[driver](["preset=smoke", override])
+    message = str(err.value)
+    assert err.value.key == key and message.startswith(f"{key}=") and message.endswith(f"expected {expected}")
+
+
+@pytest.mark.parametrize("driver", ["gst", "prograsp", "cliprt"])
+def test_an_entry_point_says_a_refused_config_in_one_line_and_exits_2(driver: str, capsys) -> None:
+    from ela.orchestration import cliprt_ablation, gst_iter, prograsp_eval
+
+    main = {"gst": gst_iter.main, "prograsp": prograsp_eval.main, "cliprt": cliprt_ablation.main}[driver]
+    assert main(["preset=smoke", "seeds=0"]) == 2  # nothing started: no Ray, no MLflow run
+    assert capsys.readouterr().err == f"[{driver}] seeds=0: expected an integer >= 1\n"

@@ -240,7 +240,7 @@ def test_presets_load_and_bad_keys_are_named() -> None:
     default = parse([])
     assert all(default.sizes.as_splits()[s] >= 200 for s in EVAL_SPLITS) and default.seeds == 1
     assert parse(["preset=smoke", "seeds=3"]).seeds == 3
-    with pytest.raises(ConfigError, match="seeds: expected 1 or more"):
+    with pytest.raises(ConfigError, match="seeds=0: expected an integer >= 1"):
         parse(["preset=smoke", "seeds=0"])
     with pytest.raises(ConfigError, match="online.episodes=5: .* sizes.test_seen=4"):
         parse(["preset=smoke", "online.episodes=5"])
@@ -313,7 +313,15 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     splits = ("val", "test-seen", "test-unseen", "test-cluttered")
     assert {"data", "clip", "features", "train", "check", "evaluate", "sweep", "online",
             *(f"eval-{s}" for s in splits)} <= set(stages)  # fmt: skip
-    assert set(children(stages["train"].info.run_id)) == {"vg", "qgen", "aint"}
+    modules = children(stages["train"].info.run_id)
+    assert set(modules) == {"vg", "qgen", "aint"}
+    for module, run in modules.items():  # issue 20: params, per-epoch loss and checkpoint of each module
+        assert run.data.params["module"] == module
+        curve = client.get_metric_history(run.info.run_id, "train/loss")
+        assert [m.step for m in curve] == list(range(1, int(run.data.params["epochs"]) + 1))
+        listed = client.list_artifacts(run.info.run_id, "checkpoints")
+        assert [Path(a.path).name for a in listed] == [f"{module}.pt"]
+        assert run.data.tags["mlflow.source.git.commit"]
     # the offline check before the evaluation: each module beside chance, logged and printed
     check = stages["check"].data.metrics
     assert check["rounds"] > 0 and 0.0 < check["vg_chance"] < 1.0 and 0.0 < check["aint_chance"] <= 1.0

@@ -86,3 +86,10 @@ def test_quit_saves_nothing_and_a_second_episode_gets_the_next_id(tmp_path):
     records = [json.loads(line) for line in (out / "index.jsonl").read_text().splitlines()]
     assert [r["episode"] for r in records] == [1, 2]  # episode 0 was quit (its MCAP stays as a log)
     assert [r["actions"][0]["action_text"] for r in records] == ["close gripper", "open gripper"]
+
+
+def test_foxglove_port_serves_the_session_live(tmp_path):
+    proc = _teleop(tmp_path / "teleop", ["quit"], "--foxglove-port", "0")
+    assert proc.returncode == 0, proc.stderr
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("Foxglove: open ws://127.0.0.1:"))
+    assert int(line.split(":")[3].split()[0]) > 0  # the free port the server got

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from ela.platform import cluster
+from ela.platform import cluster, provenance
+from ela.platform.provenance import COMMIT_ENV
 
 
 class Squarer:
@@ -64,6 +65,12 @@ def test_job_runtime_env_carries_home_and_store(ela_home: Path, tmp_path: Path, 
     outside = cluster.job_runtime_env(str(tmp_path / "elsewhere"))
     assert "/ela" not in outside["excludes"]  # ELA_HOME is not inside that working dir
     json.dumps(env)  # what `ela cluster runtime-env` prints must be JSON
+    # .git stays out of the upload, so the job learns the submitter's commit from its env (the MLflow tags)
+    monkeypatch.setenv(COMMIT_ENV, "0123abc")
+    assert cluster.job_runtime_env(str(tmp_path))["env_vars"][COMMIT_ENV] == "0123abc"
+    monkeypatch.delenv(COMMIT_ENV)
+    monkeypatch.setattr(provenance, "_checkout_commit", lambda: None)  # an installed wheel: no commit known
+    assert COMMIT_ENV not in cluster.job_runtime_env(str(tmp_path))["env_vars"]
 
 
 def _python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:

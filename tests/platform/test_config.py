@@ -11,6 +11,17 @@ import pytest
 import yaml
 from omegaconf import MISSING, OmegaConf
 
+from ela.platform.checks import (
+    RANGE,
+    Range,
+    above,
+    at_least,
+    between,
+    fraction,
+    non_empty,
+    probability,
+    validate,
+)
 from ela.platform.config import (
     COMMAND_LINE,
     ConfigError,
@@ -311,3 +322,66 @@ def test_interpolations_resolve_once_and_errors_name_the_key():
     with pytest.raises(ConfigError) as info:
         load_config(Interpolated, overrides=["bad=${nowhere}"])
     assert info.value.key == "bad" and "cannot be resolved" in str(info.value)
+
+
+# ---- ranges (platform/checks.py): every value checked by load_config, the error names key and range
+
+
+@dataclass
+class OptimConfig:
+    lr: float = above(0, default=1e-3)  # learning rate
+    batch_size: int = at_least(1, default=8)  # examples per step
+    warmup: float = between(0, 1, high_open=True, default=0.0)  # share of the steps warming up
+
+
+@dataclass
+class RangedConfig:
+    iterations: int = at_least(1, default=3)  # at least one
+    gold_fraction: float = fraction(default=1.0)  # (0, 1]
+    lam: float = probability(default=0.9)  # [0, 1]
+    tau: float = 50.0  # no range stated: any finite number
+    tasks: list[str] = non_empty(factory=lambda: ["pick_up"])  # at least one task
+    epsilons: list[float] = non_empty(above(0), factory=lambda: [0.1])  # each > 0
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    stages: list[OptimConfig] = field(default_factory=list)  # items are checked as nodes
+
+
+def test_ranges_keep_configs_plain_dataclasses_and_accept_their_bounds():
+    cfg = load_config(RangedConfig, None, ["iterations=1", "gold_fraction=1", "lam=0", "optim.warmup=0.5"])
+    assert cfg.iterations == 1 and cfg.gold_fraction == 1.0 and cfg.lam == 0.0 and RangedConfig().tau == 50.0
+    assert validate(RangedConfig()) == RangedConfig()  # the defaults are in range
+    assert dataclasses.fields(RangedConfig)[0].metadata[RANGE] == Range(low=1)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("iterations=0", "iterations=0: expected an integer >= 1"),
+        ("iterations=-3", "iterations=-3: expected an integer >= 1"),
+        ("gold_fraction=2", "gold_fraction=2.0: expected a finite number in (0, 1]"),
+        ("gold_fraction=0", "gold_fraction=0.0: expected a finite number in (0, 1]"),
+        ("lam=5", "lam=5.0: expected a finite number in [0, 1]"),
+        ("tau=nan", "tau=nan: expected a finite number"),
+        ("tau=-.inf", "tau=-inf: expected a finite number"),
+        ("tasks=[]", "tasks=[]: expected a non-empty list"),
+        ("epsilons=[]", "epsilons=[]: expected a non-empty list of numbers > 0"),
+        ("epsilons=[0.1,-0.2]", "epsilons.1=-0.2: expected a finite number > 0"),
+        ("optim.lr=-1", "optim.lr=-1.0: expected a finite number > 0"),
+        ("optim.lr=.nan", "optim.lr=nan: expected a finite number > 0"),
+        ("optim.batch_size=0", "optim.batch_size=0: expected an integer >= 1"),
+        ("optim.warmup=1", "optim.warmup=1.0: expected a finite number in [0, 1)"),
+        ("stages=[{batch_size: 0}]", "stages.0.batch_size=0: expected an integer >= 1"),
+    ],
+)
+def test_a_value_out_of_its_range_names_the_dotted_key_the_value_and_the_range(override, message):
+    with pytest.raises(ConfigError) as err:
+        load_config(RangedConfig, None, [override])
+    key = message.split("=", 1)[0]
+    assert str(err.value) == message and err.value.key == key and err.value.expected in message
+
+
+def test_a_preset_value_out_of_range_is_caught_too(tmp_path):
+    preset = tmp_path / "p.yaml"
+    preset.write_text("optim: {batch_size: -2}\n")
+    with pytest.raises(ConfigError, match=r"optim.batch_size=-2: expected an integer >= 1"):
+        load_config(RangedConfig, preset)

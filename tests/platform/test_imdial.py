@@ -40,6 +40,17 @@ def _bad(tmp_path, mutate):
         (lambda r: r["rounds"][0].pop("answer"), "rounds[0] needs 'question' and 'answer'"),
         (lambda r: r["region_labels"].pop(), "region_labels needs one entry per dialog prefix"),
         (lambda r: r["candidates"].append([1, 2, 3]), "candidates[2]: a box must be"),
+        (lambda r: r.update(target=[50, 12, float("inf"), 70]), "target: a box needs finite numbers"),
+        (lambda r: r["candidates"][0].__setitem__(0, float("nan")), "candidates[0]: a box needs finite"),
+        (lambda r: r.update(target=[11, 10, 40, 60]), "target [11.0, 10.0, 40.0, 60.0] is not one"),
+        (lambda r: r.update(image="/etc/shadow"), "'image' '/etc/shadow' is outside the data directory"),
+        (lambda r: r.update(image="images/../../secret.png"), "is outside the data directory"),
+        (lambda r: r.update(image=".."), "is outside the data directory"),
+        (lambda r: r.update(image=3), "'image' must be a non-empty path string, got 3"),
+        (lambda r: r.update(id=3), "'id' must be a non-empty string"),
+        (lambda r: r["rounds"][0].update(answer=["no"]), "rounds[0]: 'question' and 'answer' must be"),
+        (lambda r: r.update(rounds={"question": "q"}), "'rounds' must be a list, got dict"),
+        (lambda r: r["region_labels"].__setitem__(1, 5), "region_labels[1] must be a list of boxes"),
     ],
 )
 def test_malformed_record_names_file_record_and_field(tmp_path, mutate, expected):
@@ -56,4 +67,14 @@ def test_unknown_split_and_duplicate_ids(tmp_path):
         read_split(path)
     write_split(path, "test-seen", [_record(3), _record(3)])
     with pytest.raises(IMDialFormatError, match="'scene-3' appears more than once"):
+        read_split(path)
+
+
+def test_an_image_inside_the_data_directory_and_a_file_that_is_not_utf8(tmp_path):
+    record = _record(0)
+    record.image = "images/./sub/../0.png"  # stays inside: accepted as written
+    assert read_split(write_split(tmp_path / "val.json", "val", [record]))[1][0].image == record.image
+    path = tmp_path / "latin1.json"
+    path.write_bytes('{"split": "val", "records": [], "note": "caf\u00e9"}'.encode("latin-1"))
+    with pytest.raises(IMDialFormatError, match=r"latin1.json: not UTF-8 text \(byte 44"):
         read_split(path)

@@ -134,3 +134,76 @@ def test_ela_ui_command_opens_the_store_on_localhost(ela_home: Path) -> None:
     help_text = subprocess.run(cmd[:4] + ["--help"], capture_output=True, text=True, check=True).stdout
     for flag in ("--backend-store-uri", "--default-artifact-root", "--host", "--port"):
         assert flag in help_text
+
+
+def test_every_run_carries_the_git_commit_and_source_tags(
+    ela_home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from ela.platform.provenance import COMMIT_ENV, ela_version
+    from ela.platform.tracking import COMMIT_TAG, RAY_JOB_ENV
+
+    monkeypatch.setenv(COMMIT_ENV, "0123abc-dirty")  # what `ela cluster runtime-env` hands a job
+    monkeypatch.setenv(RAY_JOB_ENV, "{}")  # as Ray sets it in a submitted job's driver
+    monkeypatch.setattr("sys.argv", ["orchestration/gst_iter.py", "preset=smoke"])
+    tracker = Tracker("source", run_name="job")
+    outer_params = {"iteration": 1, "role": "student", "tau": 50.0}
+    with (
+        tracker.stage("iter1", outer_params) as outer,
+        tracker.stage("student", {"silver": {"dialogs": 40}}) as inner,
+    ):
+        pass
+    tracker.end()
+
+    client = MlflowClient(tracking_uri=tracking_uri())
+    expected = {COMMIT_TAG: "0123abc", "ela.git.dirty": "true", "ela.version": ela_version(),
+                "mlflow.source.name": "orchestration/gst_iter.py", "mlflow.source.type": "JOB"}  # fmt: skip
+    for run_id in (tracker.run_id, outer.run_id, inner.run_id):
+        tags = client.get_run(run_id).data.tags
+        assert {k: tags.get(k) for k in expected} == expected
+    assert client.get_run(outer.run_id).data.params == {"iteration": "1", "role": "student", "tau": "50.0"}
+    assert client.get_run(inner.run_id).data.params == {"silver.dialogs": "40"}
+
+
+def test_a_resumed_run_keeps_its_commit_and_gains_the_tags_it_lacks(
+    ela_home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from ela.platform.provenance import COMMIT_ENV
+    from ela.platform.tracking import COMMIT_TAG
+
+    monkeypatch.setenv(COMMIT_ENV, "aaaa")
+    first = Tracker("resume-tags", run_name="job")
+    client = first.client
+    client.delete_tag(first.run_id, "ela.version")  # a run from before the tags existed lacks some
+    with pytest.raises(RuntimeError), first.stage("train"):
+        raise RuntimeError("killed")
+    first.end("FAILED")
+
+    monkeypatch.setenv(COMMIT_ENV, "bbbb")  # the resume runs another commit
+    again = Tracker("resume-tags", run_id=first.run_id)
+    with again.stage("train") as resumed:
+        assert resumed.resumed
+    with again.stage("evaluate") as fresh:
+        pass
+    again.end()
+    parent = client.get_run(first.run_id).data.tags
+    assert parent[COMMIT_TAG] == "aaaa" and "ela.version" in parent
+    assert client.get_run(resumed.run_id).data.tags[COMMIT_TAG] == "aaaa"
+    assert client.get_run(fresh.run_id).data.tags[COMMIT_TAG] == "bbbb"  # made by this attempt's code
+
+
+def test_the_commit_comes_from_the_checkout_without_the_variable(monkeypatch: pytest.MonkeyPatch) -> None:
+    from ela.platform.provenance import COMMIT_ENV, entry_point, git_commit
+    from ela.platform.tracking import source_tags
+
+    monkeypatch.delenv(COMMIT_ENV, raising=False)
+    root = Path(__file__).resolve().parents[2]
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    assert git_commit().removesuffix("-dirty") == head.stdout.strip()
+    monkeypatch.delenv("RAY_JOB_CONFIG_JSON_ENV_VAR", raising=False)
+    assert source_tags()["mlflow.source.type"] == "LOCAL"
+    monkeypatch.setattr("sys.argv", [str(root / "orchestration" / "gst_iter.py")])
+    assert entry_point() == "orchestration/gst_iter.py"
+    monkeypatch.setattr("sys.argv", ["/usr/bin/ela", "gst"])
+    assert entry_point() == "ela"

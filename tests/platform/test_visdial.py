@@ -73,6 +73,37 @@ def test_malformed_file_names_file_dialog_and_field(tmp_path, mutate, expected):
         assert "image_id 5" in message
 
 
+@pytest.mark.parametrize(
+    ("mutate", "where", "expected"),
+    [
+        (lambda d: d["data"]["dialogs"][0].update(image_id="abc"), "dialog 0 (image_id 'abc')",
+         "image_id must be an integer >= 0, got 'abc'"),
+        (lambda d: d["data"]["dialogs"][0].update(image_id=-1), "dialog 0 (image_id -1)",
+         "image_id must be an integer >= 0, got -1"),
+        (lambda d: d["data"]["dialogs"][0].update(image_id=2.5), "dialog 0 (image_id 2.5)",
+         "image_id must be an integer >= 0, got 2.5"),
+        (lambda d: d["data"]["dialogs"][0].update(caption=7), "dialog 0 (image_id 5)",
+         "'caption' must be a string, got 7"),
+        (lambda d: d["data"]["dialogs"][0]["dialog"][0].update(gt_index=True),
+         "dialog 0 (image_id 5), round 1", "gt_index must be in 0..99, got True"),
+        (lambda d: d["data"]["answers"].__setitem__(3, 5), "data.answers[3]", "must be a string, got 5"),
+    ],
+)  # fmt: skip
+def test_wrong_types_name_file_dialog_and_field(tmp_path, mutate, where, expected):
+    path = _write_raw(tmp_path, mutate)
+    with pytest.raises(VisDialFormatError) as err:
+        read_dialogs(path)
+    assert str(err.value) == f"{path}: {where}: {expected}"
+
+
+@pytest.mark.parametrize("reader", [read_dialogs, read_dense])
+def test_a_file_that_is_not_utf8_is_named(tmp_path, reader):
+    path = tmp_path / "latin1.json"
+    path.write_bytes('{"caption": "caf\u00e9"}'.encode("latin-1"))
+    with pytest.raises(VisDialFormatError, match=r"latin1.json: not UTF-8 text \(byte 16"):
+        reader(path)
+
+
 def test_dense_round_trip_and_train_sample_key(tmp_path):
     relevance = [0.0] * NUM_OPTIONS
     relevance[3], relevance[10] = 1.0, 0.5
@@ -105,3 +136,9 @@ def test_dense_errors(tmp_path):
         read_dense(path)
     with pytest.raises(VisDialFormatError, match="no such file"):
         read_dense(tmp_path / "missing.json")
+    path.write_text(json.dumps([{"image_id": "abc", "round_id": 1, "gt_relevance": [0.0] * NUM_OPTIONS}]))
+    with pytest.raises(VisDialFormatError, match=r"annotation 0 \(image_id 'abc'\): image_id must be an int"):
+        read_dense(path)
+    path.write_text(json.dumps([{"image_id": 1, "round_id": 1, "gt_relevance": [True] * NUM_OPTIONS}]))
+    with pytest.raises(VisDialFormatError, match="bad.json: annotation 0 .*numbers in 0..1"):
+        read_dense(path)

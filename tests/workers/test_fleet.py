@@ -95,3 +95,14 @@ def test_an_error_propagates_and_the_fleet_kills_its_actors(ray_local, tmp_path)
     assert len(made) == 2 and all(_dies(actor) for actor in made)
     with pytest.raises(ValueError, match="max_in_flight_per_actor is 0"):
         run_fleet(make, "process", range(4), n_actors=2, max_in_flight_per_actor=0)
+
+
+def test_progress_labels_a_line_per_tenth_on_stderr_off_a_terminal(ray_local, tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("ELA_PROGRESS", raising=False)
+    store = RunStore("fleet-progress", home=str(tmp_path))
+    run_fleet(lambda slot: SquareWorker.remote(store), "process", range(4), n_actors=2,
+              is_done=lambda i: store.is_done("squares", i), progress="squares")  # fmt: skip
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split(" (")[0] for line in lines if line.startswith("[squares]")] == [
+        f"[squares] {k}/4 shards" for k in range(1, 5)
+    ]

@@ -41,6 +41,9 @@ def test_learner_lowers_the_loss_and_writes_a_checkpoint(trained):
     assert teacher["loss"] < 0.3 * teacher["first_loss"]
     assert questioner["loss"] < 0.3 * questioner["first_loss"]
     assert (out / "teacher.pt").exists() and (out / "questioner.pt").exists()
+    history = teacher["history"]  # one mean loss per epoch, for the driver's train/loss curve
+    assert [row["epoch"] for row in history] == list(range(1, 41))
+    assert history[-1]["loss"] < 0.3 * history[0]["loss"] and history[0]["loss"] <= teacher["first_loss"]
 
 
 def test_evaluator_ranks_the_true_option_first_on_held_out_images(trained):

@@ -16,6 +16,7 @@ from ela.orchestration.commands.pretrain_clip import (
     resolve_clip,
 )
 from ela.platform.tracking import Tracker
+from ela.sim.world.arm_pose import DIRECTIONS, gripper_facts, sample_gripper_pose
 from ela.sim.world.captions import (
     SCENE_TEMPLATES,
     canonical_caption,
@@ -24,7 +25,19 @@ from ela.sim.world.captions import (
     scene_caption,
     visible_objects,
 )
-from ela.workers.clip.data import PairDataConfig, crop_square, load_split, scene_pairs
+from ela.sim.world.perception import intrinsics, view_axes
+from ela.sim.world.scene_spec import CAMERAS
+from ela.workers.clip.data import (
+    PairDataConfig,
+    crop_square,
+    decode_pairs,
+    encode_pairs,
+    load_split,
+    render_scene,
+    render_shard_pairs,
+    scene_pairs,
+    scene_seed,
+)
 
 
 def _obj(i, category, color, box, visible=1.0):
@@ -45,6 +58,9 @@ GRAPH = {
     "fixtures": [],
     "relations": [{"subject": 0, "relation": "left of", "object": 1}],
 }
+# the red mug lies left of the gripper (so the gripper is right of it), the gripper closed
+GRIPPER = {"position": [0.5, -0.1, 0.15], "open": False, "pixel": None, "nearest": 0, "dir": "left"}
+GRIPPER_GRAPH = {**GRAPH, "gripper": GRIPPER}
 
 
 def test_captions_name_objects_colours_counts_and_relations():
@@ -52,6 +68,7 @@ def test_captions_name_objects_colours_counts_and_relations():
     assert canonical_caption(GRAPH) == "from left to right: a red mug, a blue toy car and a green apple"
     rng = random.Random(0)
     by_template = {t: scene_caption(GRAPH, rng, t) for t in SCENE_TEMPLATES}
+    assert by_template["gripper"] == canonical_caption(GRAPH)  # no gripper entry: nothing to say of it
     assert by_template["count"] == "three objects on the table: one apple, one mug and one toy car"
     assert by_template["relation"].startswith("a red mug left of a green apple")
     assert by_template["colours"].startswith("blue, green and red things")
@@ -60,10 +77,54 @@ def test_captions_name_objects_colours_counts_and_relations():
     assert all("yellow" not in c for c in by_template.values())
     phrasings = {scene_caption(GRAPH, rng) for _ in range(40)}
     assert len(phrasings) >= 6  # varied
+    assert not any("gripper" in c for c in phrasings)  # a graph without a gripper entry skips it
     crops = {object_caption(GRAPH["objects"][1], rng) for _ in range(40)}
     assert "a photo of an apple" in crops or "a photo of a green apple" in crops
     assert all("apple" in c for c in crops)
     assert category_prompt("toy_car") == "a photo of a toy car"
+
+
+def test_relation_captions_say_behind_and_in_front_too():
+    graph = {
+        **GRAPH,
+        "relations": [
+            {"subject": 0, "relation": "left of", "object": 1},
+            {"subject": 1, "relation": "right of", "object": 0},
+            {"subject": 2, "relation": "behind", "object": 0},
+            {"subject": 0, "relation": "in front of", "object": 2},
+        ],
+    }
+    rng = random.Random(0)
+    captions = [scene_caption(graph, rng, "relation") for _ in range(200)]
+    depth = sum(" behind " in c or " in front of " in c for c in captions)
+    assert 70 <= depth <= 130  # side and depth relations drawn about equally
+    assert "a blue toy car behind a red mug, with a green apple" in captions
+    assert all(c.count("mug") == 1 for c in captions)  # each object named once
+
+
+def test_gripper_captions_state_its_direction_and_state():
+    rng = random.Random(0)
+    captions = {scene_caption(GRIPPER_GRAPH, rng, "gripper") for _ in range(100)}
+    assert {
+        "the gripper is closed, to the right of the red mug",
+        "the red mug is left of the gripper",
+        "the closed gripper is to the right of the red mug",
+        "a red mug left of a closed gripper",
+    } <= captions
+    assert any(c.endswith("and a closed gripper") and "green apple" in c for c in captions)
+    assert all("red mug" in c and "gripper" in c and "open" not in c for c in captions)
+    assert not any(
+        w in c for c in captions for w in ("behind", "in front", "left of the red", "right of the g")
+    )
+    behind = {**GRIPPER_GRAPH, "gripper": {**GRIPPER, "open": True, "dir": "behind", "nearest": 1}}
+    assert {scene_caption(behind, rng, "gripper") for _ in range(100)} >= {
+        "the open gripper is in front of the green apple",
+        "the green apple is behind the gripper",
+    }
+    drawn = [scene_caption(GRIPPER_GRAPH, rng) for _ in range(140)]
+    assert 10 <= sum("gripper" in c for c in drawn) <= 35  # one template of seven
+    hidden = {**GRIPPER_GRAPH, "gripper": {**GRIPPER, "nearest": 3}}  # the yellow box is out of view
+    assert not any("gripper" in scene_caption(hidden, rng) for _ in range(60))
 
 
 def test_scene_pairs_are_the_image_plus_crops_of_its_objects():
@@ -77,6 +138,82 @@ def test_scene_pairs_are_the_image_plus_crops_of_its_objects():
     mug = next(p for p in pairs if p["category"] == "mug")
     assert mug["image"].shape == (128, 128, 3) and mug["image"][64, 64, 0] > 200  # the red mug fills it
     assert crop_square(rgb, [10, 50, 30, 70], 0.0, 32).shape == (32, 32, 3)
+    assert mug["color"] == "red" and mug["gripper"] is None and pairs[0]["gripper"] is None
+    with_gripper = scene_pairs(GRIPPER_GRAPH, rgb, cfg, seed=1)
+    assert with_gripper[0]["gripper"] == GRIPPER and with_gripper[0]["color"] == ""
+    _, meta = decode_pairs(encode_pairs(with_gripper))  # the probes' keys survive the shard format
+    assert meta[0]["gripper"]["dir"] == "left" and meta[0]["gripper"]["open"] is False
+    assert [m["color"] for m in meta[1:]] == ["red", "green"]
+
+
+def _front_camera() -> np.ndarray:
+    """The undisturbed front camera's 4x4 world-from-camera pose (OpenCV axes)."""
+    pos, target, _ = CAMERAS["front"]
+    forward = np.subtract(target, pos) / np.linalg.norm(np.subtract(target, pos))
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([right, np.cross(forward, right), forward], axis=1)
+    pose[:3, 3] = pos
+    return pose
+
+
+def _paper_dir(d) -> str:
+    """Where displacement ``d`` points in the paper's frame: left = +y, behind = +x."""
+    if abs(d[1]) >= abs(d[0]):
+        return "left" if d[1] > 0 else "right"
+    return "behind" if d[0] > 0 else "front"
+
+
+def test_pose_sampler_draws_directions_and_gripper_states_evenly():
+    cam = _front_camera()
+    right, forward = view_axes(cam)
+    assert right.tolist() == [0.0, -1.0, 0.0] and forward.tolist() == [1.0, 0.0, 0.0]
+    K = intrinsics(CAMERAS["front"][2], 128, 128)
+    dirs, opened = [], []
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        objects = [
+            {"id": i, "position": [rng.uniform(0.35, 0.7), rng.uniform(-0.28, 0.28), 0.02],
+             "top": rng.uniform(0.01, 0.12)}
+            for i in range(int(rng.integers(3, 7)))
+        ]  # fmt: skip
+        pose = sample_gripper_pose(objects, cam, np.zeros(3), np.eye(3), seed)
+        assert pose is not None and pose.ik_error < 0.01
+        facts = gripper_facts(pose.tcp, pose.open, objects, cam, K, (128, 128))
+        near = objects[facts["nearest"]]
+        assert facts["dir"] == _paper_dir(np.subtract(near["position"], pose.tcp))
+        assert pose.tcp[2] - objects[pose.reference]["top"] >= 0.06 - 1e-9
+        dirs.append(facts["dir"])
+        opened.append(facts["open"])
+    assert sample_gripper_pose(objects, cam, np.zeros(3), np.eye(3), 199) == pose  # seeded
+    shares = {d: dirs.count(d) / len(dirs) for d in DIRECTIONS}
+    assert all(0.15 <= v <= 0.35 for v in shares.values()), shares
+    assert 0.35 <= sum(opened) / len(opened) <= 0.65
+
+
+def test_rendered_scene_has_its_gripper_where_the_ik_put_it():
+    cfg = PairDataConfig(n_train_scenes=2, scenes_per_shard=2, captions_per_scene=2, crops_per_scene=1)
+    pairs = render_shard_pairs(cfg, "train", 0)
+    scenes = [p for p in pairs if p["kind"] == "scene"]
+    assert len(scenes) == 2 and all(p["gripper"]["dir"] in DIRECTIONS for p in scenes)
+    assert all(p["color"] for p in pairs if p["kind"] == "crop")
+    for index, meta in enumerate(scenes):
+        rgb, graph, pose = render_scene(cfg, scene_seed(cfg, "train", index))
+        gripper = graph["gripper"]
+        assert gripper == meta["gripper"] and (rgb == meta["image"]).all()  # deterministic in the seed
+        tcp = np.array(gripper["position"])
+        assert pose is not None and np.linalg.norm(tcp - np.array(pose.tcp)) < 0.01
+        assert gripper["open"] is pose.open
+        near = next(o for o in visible_objects(graph) if o["id"] == gripper["nearest"])
+        assert gripper["dir"] == _paper_dir(np.subtract(near["position"], tcp))
+        others = [np.linalg.norm(np.subtract(o["position"], tcp)[:2]) for o in visible_objects(graph)]
+        assert np.linalg.norm(np.subtract(near["position"], tcp)[:2]) == pytest.approx(min(others), abs=1e-3)
+        assert gripper["pixel"] is None or all(0 <= c < cfg.image_size for c in gripper["pixel"])
+    home = render_scene(PairDataConfig(arm_pose="home"), scene_seed(cfg, "train", 0))
+    assert "gripper" not in home[1] and home[2] is None
+    with pytest.raises(ValueError, match="arm_pose='up'"):
+        PairDataConfig(arm_pose="up")
 
 
 # 400 scenes x 8 epochs (26 steps of 64 pairs each): a third of the 24 epochs this test once trained, and
@@ -110,6 +247,9 @@ def test_smoke_pretraining_learns_retrieval_and_is_cached(ray_local, ela_home):
     # chance at this size (the 1,200 x 20 default reaches R@5 ~0.5); the category figure shows the learning.
     assert m["zero_shot_acc"] > 4 * m["zero_shot_chance"]
     assert (m["i2t_mean_rank"] + m["t2i_mean_rank"]) / 2 < 48.0
+    # the final report's probes (issue 16): the CLIP-RT step probe, colour and gripper from the pairs' labels
+    assert m["cliprt_probe_n"] > 0 and m["cliprt_probe_majority"] < 0.5
+    assert {"color_acc", "gripper_dir_probe", "gripper_dir_majority", "gripper_open_probe"} <= set(m)
     # the MLflow run holds the loss curve, and it went down
     tracker = Tracker(SMOKE.experiment, run_id=meta["mlflow_run"])
     train_run = tracker.find_stage("train")

@@ -153,6 +153,9 @@ def test_trained_checkpoints_rebuild_their_modules(data) -> None:
     for module in ("vg", "qgen", "aint"):
         m = data["metrics"][module]
         assert m["examples"] > 0 and np.isfinite(m["final_loss"]) and m["vocab"] > 6
+        epochs = TINY.vg_epochs if module == "vg" else TINY.dialog_epochs  # one mean loss per epoch
+        assert [row["epoch"] for row in m["history"]] == list(range(1, epochs + 1))
+        assert all(np.isfinite(row["loss"]) for row in m["history"])
     vg, tok, _ = GroundingScorer.from_checkpoint(data["ckpts"]["vg"])
     assert vg.cfg.feature_dim == 128 and len(tok) == data["metrics"]["vg"]["vocab"]
     assert vg.cfg.utterance_match  # VG reads each utterance's CLIP match to the proposals

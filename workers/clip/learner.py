@@ -8,6 +8,7 @@ writes a self-describing checkpoint. It never talks to MLflow.
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
 import numpy as np
 import ray
@@ -19,6 +20,8 @@ from ela.models.clip.train import ClipTrainer, TrainConfig, steps_per_epoch
 from ela.sim.world.captions import category_prompt
 from ela.sim.world.objects import CATEGORIES
 from ela.workers.clip.data import PairDataConfig, load_split
+from ela.workers.clip.probes import colour_probe, gripper_probes
+from ela.workers.clip.step_probe import StepProbeConfig, step_probe
 from ela.workers.features import clip_image_features
 
 
@@ -26,9 +29,14 @@ class Learner:
     """Contrastive pretraining of one CLIP model on the rendered pairs of ``data``."""
 
     def __init__(self, clip: ClipConfig, train: TrainConfig, data: PairDataConfig, home: str | None = None):
+        if train.device:
+            clip = replace(clip, device=train.device)
+        if not train.threads:  # a Ray actor trains on the CPUs it was given (Ray sets no torch threads)
+            train = replace(train, threads=_assigned_cpus())
         self.clip_cfg, self.train_cfg, self.data_cfg = clip, train, data
         self.model, _, self.tokenizer = create_clip(clip)
         self.images, meta = load_split(data, "train", home)
+        self.meta = meta  # the final report's gripper probes fit on these scenes
         # every phrasing of every pair, tokenized once; ids name identical captions (shared targets)
         texts = sorted({c for m in meta for c in m["captions"]})
         index = {t: i for i, t in enumerate(texts)}
@@ -48,10 +56,14 @@ class Learner:
         ids = np.array([rng.choice(options) for options in self.caption_ids])
         return {**self.trainer.fit_epoch(self.images, self.tokens[ids], ids, epoch), "epoch": epoch}
 
-    def evaluate(self, max_candidates: int = 100) -> dict:
+    def evaluate(self, max_candidates: int = 100, probe: StepProbeConfig | None = None) -> dict:
         """Recall@1/@5 image->text and text->image among ``max_candidates`` held-out scenes (their
-        canonical captions), and zero-shot category accuracy on held-out object crops."""
-        return evaluate_clip(self.model, self.tokenizer, self.data_cfg, self.home, max_candidates)
+        canonical captions), zero-shot category and colour accuracy on held-out object crops; with
+        ``probe`` (the final report) also the gripper and CLIP-RT step probes (see probe_clip)."""
+        if probe is None:
+            return evaluate_clip(self.model, self.tokenizer, self.data_cfg, self.home, max_candidates)
+        train = (self.images, self.meta)
+        return probe_clip(self.model, self.tokenizer, self.data_cfg, self.home, probe, max_candidates, train)
 
     def save(self, path: str, meta: dict | None = None) -> str:
         """Write the checkpoint (weights + configs) to ``path``; returns it."""
@@ -66,7 +78,8 @@ def evaluate_clip(
 
     Returns ``i2t_r1``, ``i2t_r5``, ``t2i_r1``, ``t2i_r5`` (fractions, chance 1/N and 5/N),
     ``i2t_mean_rank`` and ``t2i_mean_rank`` (1-based, chance (N + 1) / 2),
-    ``n_candidates``, ``zero_shot_acc`` over all sim categories and ``zero_shot_chance``.
+    ``n_candidates``, ``zero_shot_acc`` over all sim categories and ``zero_shot_chance``, and
+    ``color_acc`` / ``color_chance`` over all sim colours (absent for pairs without ``meta["color"]``).
     """
     model.eval()
     images, meta = load_split(data, "eval", home)
@@ -83,7 +96,38 @@ def evaluate_clip(
         out["zero_shot_acc"] = zero_shot_accuracy(crop_emb, class_emb, labels)
         out["zero_shot_chance"] = 1.0 / len(categories)
         out["n_crops"] = len(crops)
+        out |= colour_probe(model, tokenizer, crop_emb, [meta[i] for i in crops])
     return out
+
+
+@torch.no_grad()
+def probe_clip(
+    model,
+    tokenizer,
+    data: PairDataConfig,
+    home: str | None = None,
+    steps: StepProbeConfig | None = None,
+    max_candidates: int = 100,
+    train: tuple[np.ndarray, list[dict]] | None = None,
+) -> dict:
+    """The full report of ``model``: evaluate_clip's figures, the gripper probes (fitted on the train
+    split's scenes of ``data``, ``train`` when the caller holds it already, scored on the eval split's)
+    and, with ``steps``, the CLIP-RT step probe. A probe whose labels are missing leaves its keys out.
+    """
+    out = evaluate_clip(model, tokenizer, data, home, max_candidates)
+    train_images, train_meta = train if train is not None else load_split(data, "train", home)
+    eval_images, eval_meta = load_split(data, "eval", home)
+    out |= gripper_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
+    if steps is not None:
+        out |= step_probe(model, steps, home)
+    return out
+
+
+def _assigned_cpus() -> int:
+    """The CPUs Ray gave this worker (0 outside Ray: leave torch's default)."""
+    if not ray.is_initialized():
+        return 0
+    return int(ray.get_runtime_context().get_assigned_resources().get("CPU", 0))
 
 
 LearnerActor = ray.remote(num_cpus=1)(Learner)

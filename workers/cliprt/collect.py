@@ -32,6 +32,7 @@ import numpy as np
 import ray
 
 from ela.platform.bus import telemetry_key
+from ela.platform.checks import at_least, non_empty
 from ela.platform.recorder import McapRecorder
 from ela.platform.store import RunStore
 from ela.sim.cliprt.llm_translate import LLMTranslatorConfig, make_translator
@@ -48,15 +49,17 @@ INDEX = "dataset.jsonl"  # the dataset index at the run root
 class CollectConfig:
     """Scripted collection of CLIP-RT demonstrations; laptop defaults."""
 
-    tasks: list[str] = field(default_factory=lambda: list(TASKS))  # names in ela.sim.tasks.TASKS
-    episodes: int = 10  # episodes per task (§5.4.3 collects 10)
-    seed: int = 0  # base seed; episode e of task t is drawn with seed + 1000 * (t's TASKS position) + e
-    image_size: int = 128  # px, square observations
+    tasks: list[str] = non_empty(factory=lambda: list(TASKS))  # names in ela.sim.tasks.TASKS
+    episodes: int = at_least(1, default=10)  # episodes per task (§5.4.3 collects 10)
+    # base seed; episode e of task t is drawn with seed + 1000 * (t's TASKS position) + e
+    seed: int = at_least(0, default=0)
+    image_size: int = at_least(1, default=128)  # px, square observations
     translator: str = "rules"  # "rules" (offline) or "llm" (OpenAI-compatible endpoint, see llm_translate)
     llm: LLMTranslatorConfig = field(default_factory=LLMTranslatorConfig)  # the endpoint when translator=llm
     paraphrase: bool = False  # say a sampled paraphrase of each supervision instead of its canonical text
-    actors: int = 2  # Ray actors collecting in parallel
-    frame_every: int = 1  # record every n-th camera frame into the MCAP (0 = none; the npz has all)
+    actors: int = at_least(1, default=2)  # Ray actors collecting in parallel
+    # record every n-th camera frame into the MCAP (0 = none; the npz has all)
+    frame_every: int = at_least(0, default=1)
 
 
 @dataclass
@@ -123,7 +126,7 @@ def supervise(env: TabletopEnv, translator: Any, text: str, obs: dict) -> tuple[
             "command": command,
             "proprio_before": before.tolist(),
         }
-        env.recorder.write_json(key, message, log_time_ns=int(round(env.scene.data.time * 1e9)))
+        env.recorder.write_json(key, message, log_time_ns=env.log_time_ns())
     return step, out
 
 
@@ -248,6 +251,7 @@ def collect_dataset(cfg: CollectConfig, store: RunStore, on_result=None) -> tupl
         cfg.actors,
         is_done=lambda i: store.is_done(EPISODES, i),
         on_result=on_result,
+        progress="collect",
     )
     return write_index(store, EPISODES, INDEX), report
 

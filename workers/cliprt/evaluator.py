@@ -16,13 +16,14 @@ per trial) and, with ``record``, writes every trial to an MCAP file.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.platform.checks import at_least, non_empty
 from ela.sim.cliprt.actions import Vocabulary
 from ela.sim.tasks import TASKS
 
@@ -33,20 +34,23 @@ POLICY_KINDS = ("cliprt", "bc", "random")
 class EvalConfig:
     """Which trials run and how; laptop defaults."""
 
-    tasks: list[str] = field(default_factory=lambda: list(TASKS))  # tasks evaluated (names in TASKS)
-    trials: int = 10  # closed-loop trials per task (§5.5)
-    seed: int = 100_000  # trial i starts from scene seed seed + i (far from the training seeds)
-    image_size: int = 128  # px, the observation side (the policy resizes to its own input)
-    max_steps: int = 0  # step limit per trial; 0 = the task's own max_steps
-    actors: int = 2  # evaluator actors running trials in parallel
-    cpus_per_actor: float = 1.0  # CPUs each actor reserves
-    threads: int = 1  # torch CPU threads per actor
+    tasks: list[str] = non_empty(factory=lambda: list(TASKS))  # tasks evaluated (names in TASKS)
+    trials: int = at_least(1, default=10)  # closed-loop trials per task (§5.5)
+    # trial i starts from scene seed seed + i (far from the training seeds)
+    seed: int = at_least(0, default=100_000)
+    # px, the observation side (the policy resizes to its own input)
+    image_size: int = at_least(1, default=128)
+    max_steps: int = at_least(0, default=0)  # step limit per trial; 0 = the task's own max_steps
+    actors: int = at_least(1, default=2)  # evaluator actors running trials in parallel
+    cpus_per_actor: float = at_least(0, default=1.0)  # CPUs each actor reserves
+    threads: int = at_least(1, default=1)  # torch CPU threads per actor
     device: str = "cpu"  # torch device of the policy ("cuda" with gpus_per_actor > 0)
-    gpus_per_actor: float = 0.0  # GPUs each actor reserves (fractions share one)
+    gpus_per_actor: float = at_least(0, default=0.0)  # GPUs each actor reserves (fractions share one)
     record: bool = False  # write every trial to MCAP (eval/<variant>/<task>-<trial>.mcap)
-    frame_every: int = 1  # publish / record every n-th frame (0 = none)
+    frame_every: int = at_least(0, default=1)  # publish / record every n-th frame (0 = none)
     telemetry: bool = True  # publish on the zenoh bus (never blocks the work)
-    policy_seed: int = 0  # seeds the random policy (kind "random"): scene seed s draws from [policy_seed, s]
+    # seeds the random policy (kind "random"): scene seed s draws from [policy_seed, s]
+    policy_seed: int = at_least(0, default=0)
 
 
 def check_tasks(tasks: list[str], where: str = "EvalConfig.tasks") -> list[str]:

@@ -36,6 +36,7 @@ from ela.models.cliprt.model import (
     save_cliprt,
     state_hash,
 )
+from ela.platform.checks import above, at_least, between
 from ela.platform.cluster import connect
 from ela.platform.home import ela_home
 from ela.platform.store import atomic_file
@@ -48,24 +49,27 @@ OPTIMIZER_FILE = "optimizer.pt"  # optimizer state and epoch, for a resumed run
 
 @dataclass
 class LearnerConfig:
-    epochs: int = 5  # passes over the training samples
-    batch_size: int = 32  # global mini-batch M of eq. 5.4, split evenly over the workers
-    lr: float = 1e-4  # AdamW learning rate (constant after warmup)
-    warmup_steps: int = 0  # linear warmup from 0, in optimizer steps
-    weight_decay: float = 0.1  # AdamW weight decay on matrices (not on norms, biases, scale)
-    max_grad_norm: float = 1.0  # gradient clipping (0 = off)
-    heldout_fraction: float = 0.1  # share of episodes held out when no held-out samples are given
-    num_workers: int = 1  # data-parallel replicas: more than one runs on Ray Train (DDP)
-    cpus_per_worker: int = 0  # CPUs each worker reserves and torch threads it uses; 0 = the cluster's
+    epochs: int = at_least(1, default=5)  # passes over the training samples
+    batch_size: int = at_least(1, default=32)  # global mini-batch M of eq. 5.4, split evenly over the workers
+    lr: float = above(0, default=1e-4)  # AdamW learning rate (constant after warmup)
+    warmup_steps: int = at_least(0, default=0)  # linear warmup from 0, in optimizer steps
+    # AdamW weight decay on matrices (not on norms, biases, scale)
+    weight_decay: float = at_least(0, default=0.1)
+    max_grad_norm: float = at_least(0, default=1.0)  # gradient clipping (0 = off)
+    # share of episodes held out when no held-out samples are given
+    heldout_fraction: float = between(0, 1, high_open=True, default=0.1)
+    num_workers: int = at_least(1, default=1)  # data-parallel replicas: more than one runs on Ray Train (DDP)
+    # CPUs each worker reserves and torch threads it uses; 0 = the cluster's
+    cpus_per_worker: int = at_least(0, default=0)
     # CPUs split over the workers (a learner training alone gets the whole node)
     ray_train: bool = False  # one worker on Ray Train's TorchTrainer too (else a plain Ray task, which
     # starts in about a second instead of tens of seconds; the same loop, checkpoints and resume)
     use_gpu: bool = False  # one GPU per worker (NCCL) instead of the CPU (gloo)
     storage_path: str = ""  # Ray Train storage (absolute local path); "" = ELA_HOME/ray_train
     name: str = ""  # run name under storage_path; "" = a fresh one (set it to resume a run)
-    keep_checkpoints: int = 2  # Ray Train checkpoints kept (the latest ones)
-    eval_batch_size: int = 64  # held-out steps per forward pass
-    seed: int = 0  # model init, shuffling and the held-out split
+    keep_checkpoints: int = at_least(1, default=2)  # Ray Train checkpoints kept (the latest ones)
+    eval_batch_size: int = at_least(1, default=64)  # held-out steps per forward pass
+    seed: int = at_least(0, default=0)  # model init, shuffling and the held-out split
     init_checkpoint: str = ""  # a CLIP-RT checkpoint to start from (all weights, logit scale and bias;
     # the backbone's `pretrained` is then not loaded); "" = the model config's backbone
 
@@ -432,9 +436,9 @@ def validate_backbone(model_cfg: CLIPRTConfig) -> None:
     check_config(model_cfg)
     model_config_of(model_cfg.clip)  # unknown architecture -> ValueError listing open_clip's
     pretrained = model_cfg.clip.pretrained
-    if pretrained == "ela-sim":  # orchestration/commands/pretrain_clip.py's name for the cached tiny CLIP
+    if pretrained.startswith("ela-sim"):  # pretrain_clip.py's names of the cached sim pretrainings
         raise ValueError(
-            "ClipConfig.pretrained='ela-sim' names the sim-pretrained tiny CLIP; the driver resolves it "
+            f"ClipConfig.pretrained={pretrained!r} names a sim-pretrained CLIP; the driver resolves it "
             "to a checkpoint path (ela.orchestration.commands.pretrain_clip.resolve_clip) before training"
         )
     if pretrained and not Path(pretrained).exists() and ("/" in pretrained or pretrained.endswith(".pt")):

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
+from ela.platform.checks import at_least, non_empty
 from ela.platform.store import RunStore
 from ela.sim.cliprt.actions import Vocabulary
 from ela.sim.tasks import TASKS
@@ -36,11 +37,11 @@ NOVEL_TASKS = tuple(name for name, cls in TASKS.items() if cls.family == "novel"
 class PretrainDataConfig:
     """Which broad episodes are generated; laptop defaults."""
 
-    tasks: list[str] = field(default_factory=lambda: list(COMMON_TASKS))  # Common tasks only (§5.4.1)
-    scripted_episodes: int = 4  # teleoperated episodes per task
-    exploratory_episodes: int = 4  # random-action episodes per task
-    exploratory_steps: int = 10  # random vocabulary actions per exploratory episode
-    image_size: int = 128  # px, square RGB observations (the CLIP input side)
+    tasks: list[str] = non_empty(factory=lambda: list(COMMON_TASKS))  # Common tasks only (§5.4.1)
+    scripted_episodes: int = at_least(0, default=4)  # teleoperated episodes per task
+    exploratory_episodes: int = at_least(0, default=4)  # random-action episodes per task
+    exploratory_steps: int = at_least(1, default=10)  # random vocabulary actions per exploratory episode
+    image_size: int = at_least(1, default=128)  # px, square RGB observations (the CLIP input side)
     # episode e of task k starts from scene seed seed + 1000 * k + e; 500 keeps clear of the in-domain
     # collection (workers/cliprt/collect.py: 0 + 1000 * k + e) and of the evaluation seeds (100000 + i)
     seed: int = 500

@@ -26,6 +26,7 @@ import numpy as np
 import ray
 
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.platform.checks import at_least
 from ela.platform.store import RunStore
 from ela.sim.cliprt.std import StdConfig, StdTrajectory, augment_demonstration
 from ela.sim.env import TabletopEnv
@@ -41,8 +42,8 @@ class StdRunConfig:
     """The STD fleet; laptop defaults."""
 
     std: StdConfig = field(default_factory=StdConfig)  # how each demonstration is augmented (3 trajectories)
-    image_size: int = 128  # px, square observations (match the demonstrations' npz)
-    actors: int = 2  # StdWorker actors
+    image_size: int = at_least(1, default=128)  # px, square observations (match the demonstrations' npz)
+    actors: int = at_least(1, default=2)  # StdWorker actors
     only_success: bool = True  # augment successful demonstrations only (the paper augments what worked)
     hub: str | None = None  # zenoh endpoint of the driver's bus for progress telemetry; None = no telemetry
 
@@ -182,6 +183,7 @@ def run_std(
         is_done=lambda i: store.is_done(STD, i),
         args=lambda i: (i, refs[i]),
         on_result=on_result,
+        progress="std",
     )
     per_task: dict[str, dict] = {}
     for record in store.iter_jsonl(STD):

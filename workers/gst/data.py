@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ela.platform.checks import at_least
 from ela.platform.store import RunStore
 
 SPLIT_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000, "pool": 3_000_000, "ood": 4_000_000}
@@ -34,17 +35,18 @@ OOD_CAPTIONS = [
 
 @dataclass
 class SimDialConfig:
-    train: int = 200  # gold training images (one 10-round dialog each)
-    val: int = 40  # validation images, one densely annotated round each
-    test: int = 40  # test images
-    pool: int = 400  # unlabeled in-domain scenes
-    ood: int = 200  # unlabeled out-of-domain pictures (the issue asks for at least 30% of the pool)
-    image_size: int = 128  # rendered side in pixels
-    shard_size: int = 25  # images per shard
-    min_objects: int = 3  # objects per scene, fewest
-    max_objects: int = 6  # objects per scene, most
-    rounds: int = 10  # question/answer rounds per gold dialog (VisDial: 10)
-    seed: int = 0  # scene seeds are seed * 10_000_000 + image id offset
+    train: int = at_least(1, default=200)  # gold training images (one 10-round dialog each)
+    val: int = at_least(1, default=40)  # validation images, one densely annotated round each
+    test: int = at_least(1, default=40)  # test images
+    pool: int = at_least(1, default=400)  # unlabeled in-domain scenes
+    # unlabeled out-of-domain pictures (the issue asks for at least 30% of the pool)
+    ood: int = at_least(0, default=200)
+    image_size: int = at_least(1, default=128)  # rendered side in pixels
+    shard_size: int = at_least(1, default=25)  # images per shard
+    min_objects: int = at_least(1, default=3)  # objects per scene, fewest
+    max_objects: int = at_least(1, default=6)  # objects per scene, most
+    rounds: int = at_least(1, default=10)  # question/answer rounds per gold dialog (VisDial: 10)
+    seed: int = at_least(0, default=0)  # scene seeds are seed * 10_000_000 + image id offset
 
 
 def split_size(cfg: SimDialConfig, split: str) -> int:

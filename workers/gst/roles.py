@@ -31,24 +31,28 @@ from ela.models.gst.data import (
 )
 from ela.models.metrics import gt_ranks, ndcg_per_round, sparse_metrics
 from ela.models.text import WordTokenizer
+from ela.platform.checks import above, at_least, probability
 
 
 @dataclass
 class DialogTrainConfig:
-    d_model: int = 128  # hidden size (the paper's decoder: 768, 12 layers; tiny for two cores)
-    n_heads: int = 4  # attention heads
-    enc_layers: int = 2  # encoder blocks
-    dec_layers: int = 2  # decoder blocks
-    epochs: int = 4  # passes over gold + silver
-    batch_size: int = 64  # examples per step
-    lr: float = 2e-3  # AdamW learning rate (a tiny model from scratch wants more than §3.4.4's 1e-5)
-    weight_decay: float = 0.01  # AdamW weight decay
+    # hidden size (the paper's decoder: 768, 12 layers; tiny for two cores)
+    d_model: int = at_least(1, default=128)
+    n_heads: int = at_least(1, default=4)  # attention heads
+    enc_layers: int = at_least(1, default=2)  # encoder blocks
+    dec_layers: int = at_least(1, default=2)  # decoder blocks
+    epochs: int = at_least(1, default=4)  # passes over gold + silver
+    batch_size: int = at_least(1, default=64)  # examples per step
+    # AdamW learning rate (a tiny model from scratch wants more than §3.4.4's 1e-5)
+    lr: float = above(0, default=2e-3)
+    weight_decay: float = at_least(0, default=0.01)  # AdamW weight decay
     mcr: bool = True  # multimodal consistency regularization on silver inputs (§3.3)
-    mcr_rate: float = 0.15  # fraction of regions zeroed and tokens masked by MCR
-    max_target: int = 25  # longest target sequence (§3.4.4)
-    seed: int = 0  # initialization and batch order
-    threads: int = 1  # torch threads in this process
-    length_buckets: int = 0  # > 0: batch similar context lengths, sorted in pools of this many batches
+    mcr_rate: float = probability(default=0.15)  # fraction of regions zeroed and tokens masked by MCR
+    max_target: int = at_least(1, default=25)  # longest target sequence (§3.4.4)
+    seed: int = at_least(0, default=0)  # initialization and batch order
+    threads: int = at_least(1, default=1)  # torch threads in this process
+    # > 0: batch similar context lengths, sorted in pools of this many batches
+    length_buckets: int = at_least(0, default=0)
 
 
 class DialogLearner:
@@ -68,8 +72,9 @@ class DialogLearner:
     ) -> dict:
         """Train ``role`` (teacher/student: answers; questioner: questions) on gold (+ silver) dialogs.
 
-        Returns the metrics: final loss, examples, steps. The checkpoint at ``out_path`` holds the
-        weights, the model config, the vocabulary and the role.
+        Returns the metrics: final loss, examples, steps, and ``history``, one ``{"epoch" (1-based),
+        "loss" (the epoch's mean)}`` per epoch. The checkpoint at ``out_path`` holds the weights, the
+        model config, the vocabulary and the role.
         """
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
@@ -89,9 +94,10 @@ class DialogLearner:
         rng = random.Random(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         model.train()
-        step, losses = 0, []
+        step, losses, history = 0, [], []
         lengths = [len(e.context) for e in examples]
         for epoch in range(cfg.epochs):
+            first = step
             for rows in length_batches(lengths, cfg.batch_size, rng, max(1, cfg.length_buckets)):
                 batch = collate([examples[i] for i in rows], regions)
                 loss = student_loss(model, batch, self.tok.mask_id, cfg.mcr, cfg.mcr_rate, gen)
@@ -104,6 +110,7 @@ class DialogLearner:
                 sched.step()
                 step += 1
                 losses.append(loss.item())
+            history.append({"epoch": epoch + 1, "loss": sum(losses[first:]) / max(1, step - first)})
             if progress is not None:
                 progress({"role": role, "epoch": epoch + 1, "epochs": cfg.epochs, "loss": losses[-1]})
         tail = losses[-max(1, steps_per_epoch) :]
@@ -113,6 +120,7 @@ class DialogLearner:
             "first_loss": losses[0],
             "examples": len(examples),
             "steps": step,
+            "history": history,
         }
 
 

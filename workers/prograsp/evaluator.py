@@ -40,6 +40,7 @@ from ela.models.prograsp.modules import (
     utterance_match,
 )
 from ela.models.prograsp.pragmatic import GroundingFns, pragmatic_dialog, silent_grasp
+from ela.platform.checks import at_least, probability
 from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.prograsp.imdial_sim import read_scenes
@@ -57,11 +58,14 @@ from ela.workers.prograsp.train import (
 class EvalConfig:
     """How the modules act in Algorithm 1."""
 
-    rounds: int = 3  # T, the most dialog rounds evaluated (every T' <= T comes for free)
-    propose_threshold: float = 0.15  # VG proposes the proposals with P_V(r | I, D) at least this
-    propose_top_k: int = 3  # ... at most this many of them (and always the most likely one)
+    rounds: int = at_least(1, default=3)  # T, the most dialog rounds evaluated (every T' <= T comes for free)
+    # VG proposes the proposals with P_V(r | I, D) at least this
+    propose_threshold: float = probability(default=0.15)
+    # ... at most this many of them (and always the most likely one)
+    propose_top_k: int = at_least(1, default=3)
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(max_len=16))  # Q-gen decoding
-    seed: int = 0  # seeds the asked candidate, Q-gen's sampling, the user's wording and Random
+    # seeds the asked candidate, Q-gen's sampling, the user's wording and Random
+    seed: int = at_least(0, default=0)
 
 
 class PrograspModules:

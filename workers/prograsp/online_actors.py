@@ -18,6 +18,7 @@ import numpy as np
 import ray
 import torch
 
+from ela.platform.checks import at_least, probability
 from ela.platform.store import RunStore
 from ela.sim.prograsp.grasping import GraspConfig
 from ela.sim.prograsp.imdial_sim import read_scenes
@@ -39,8 +40,10 @@ STAGE = "online/episodes"  # the run store's shards of episode rows
 class OnlineEvalConfig:
     """Which online episodes run (Table 4.5)."""
 
-    episodes: int = 100  # test-seen scenes, each grasped by every method (the paper: 100); 0 = none
-    non_ambiguous: float = 0.4  # fraction of them reduced to the target as the only candidate (paper: 40%)
+    # test-seen scenes, each grasped by every method (the paper: 100); 0 = none
+    episodes: int = at_least(0, default=100)
+    # fraction of them reduced to the target as the only candidate (paper: 40%)
+    non_ambiguous: float = probability(default=0.4)
 
 
 class PrograspOnlineEvaluator:

@@ -43,6 +43,7 @@ from ela.models.prograsp.modules import (
     utterance_match,
 )
 from ela.models.text import WordTokenizer
+from ela.platform.checks import above, at_least
 from ela.platform.imdial import IMDialRecord, read_split
 from ela.workers.features import clip_image_features
 
@@ -53,31 +54,35 @@ MODULES = ("vg", "qgen", "aint")
 class ModuleTrainConfig:
     """How the three modules train; laptop defaults (minutes on two cores)."""
 
-    vg_epochs: int = 30  # passes over the (record, dialog prefix) pairs of eq. 4.2
-    vg_hidden: int = 128  # width of VG's scorer
+    vg_epochs: int = at_least(1, default=30)  # passes over the (record, dialog prefix) pairs of eq. 4.2
+    vg_hidden: int = at_least(1, default=128)  # width of VG's scorer
     vg_match: bool = True  # VG reads each utterance's CLIP match to every proposal (utterance_match)
-    dialog_epochs: int = 12  # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
+    # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
+    dialog_epochs: int = at_least(1, default=12)
     counterfactual: bool = True  # A-int also learns how the sim user answers q_n when r* is another candidate
-    qgen_questions: int = 2  # Q-gen also learns this many simulated questions per train-scene proposal
+    # Q-gen also learns this many simulated questions per train-scene proposal
+    qgen_questions: int = at_least(0, default=2)
     aint_match: bool = True  # A-int reads how well q_n's CLIP text fits each proposal (match_features)
-    d_model: int = 96  # hidden size of Q-gen's and A-int's encoder-decoder
-    n_heads: int = 4  # attention heads
-    enc_layers: int = 2  # encoder blocks
-    dec_layers: int = 1  # decoder blocks
-    batch_size: int = 32  # examples per step
-    lr: float = 2e-3  # AdamW learning rate
-    weight_decay: float = 0.01  # AdamW weight decay
-    seed: int = 0  # initialization and batch order
-    threads: int = 1  # torch threads in the training process, and the CPUs its Ray task asks for
+    d_model: int = at_least(1, default=96)  # hidden size of Q-gen's and A-int's encoder-decoder
+    n_heads: int = at_least(1, default=4)  # attention heads
+    enc_layers: int = at_least(1, default=2)  # encoder blocks
+    dec_layers: int = at_least(1, default=1)  # decoder blocks
+    batch_size: int = at_least(1, default=32)  # examples per step
+    lr: float = above(0, default=2e-3)  # AdamW learning rate
+    weight_decay: float = at_least(0, default=0.01)  # AdamW weight decay
+    seed: int = at_least(0, default=0)  # initialization and batch order
+    # torch threads in the training process, and the CPUs its Ray task asks for
+    threads: int = at_least(1, default=1)
 
 
 @dataclass
 class ProposalConfig:
     """How proposals are cut and encoded."""
 
-    patch_side: int = 4  # crop patch tokens pooled to a side x side grid for Q-gen and A-int
-    crop_margin: float = 0.1  # crops grow by this fraction of the box side on each side
-    batch: int = 64  # crops per CLIP forward pass
+    # crop patch tokens pooled to a side x side grid for Q-gen and A-int
+    patch_side: int = at_least(1, default=4)
+    crop_margin: float = at_least(0, default=0.1)  # crops grow by this fraction of the box side on each side
+    batch: int = at_least(1, default=64)  # crops per CLIP forward pass
 
 
 def _load_image(split_path: Path, record: IMDialRecord) -> np.ndarray:
@@ -203,7 +208,8 @@ def _optimizer(model: torch.nn.Module, cfg: ModuleTrainConfig) -> torch.optim.Op
 
 
 def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) -> tuple[dict, dict]:
-    """Eq. 4.2 over every (record, dialog prefix D≤n, R_n); returns (checkpoint, metrics)."""
+    """Eq. 4.2 over every (record, dialog prefix D≤n, R_n); returns (checkpoint, metrics), the metrics
+    with ``history``: one ``{"epoch" (1-based), "loss" (the epoch's mean)}`` per epoch."""
     clip_model, _, clip_tok, _ = load_clip(clip_path)
     gcfg = GroundingConfig(next(iter(feats.values()))["crops"].shape[1], len(tokenizer), cfg.vg_hidden,
                            utterance_match=cfg.vg_match)  # fmt: skip
@@ -225,9 +231,10 @@ def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) 
             examples.append((r.id, words, turns, texts.mean(axis=0),
                              sorted({match_box(feat, b) for b in boxes}), match))  # fmt: skip
     model = GroundingScorer(gcfg)
-    opt, rng, losses = _optimizer(model, cfg), random.Random(cfg.seed), []
-    for _ in range(cfg.vg_epochs):
+    opt, rng, losses, history = _optimizer(model, cfg), random.Random(cfg.seed), [], []
+    for epoch in range(cfg.vg_epochs):
         model.train()
+        first = len(losses)
         for idx in _batches(len(examples), cfg.batch_size, rng):
             batch = [examples[i] for i in idx]
             logits, mask, targets = _vg_batch(model, batch, feats)
@@ -236,10 +243,12 @@ def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) 
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))
+        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses[first:]))})
     model.eval()
     return model.checkpoint(tokenizer), {
         "examples": len(examples),
         "final_loss": float(np.mean(losses[-10:])),
+        "history": history,
     }
 
 
@@ -339,7 +348,8 @@ def dialog_examples(role: str, records, feats, tokenizer, extra: list | None = N
 def train_dialog(
     cfg: ModuleTrainConfig, role: str, records, feats, tokenizer, extra=None, question_text=None
 ) -> tuple[dict, dict]:
-    """Q-gen (eq. 4.3) or A-int (eq. 4.4) on the train rounds; returns (checkpoint, metrics).
+    """Q-gen (eq. 4.3) or A-int (eq. 4.4) on the train rounds; returns (checkpoint, metrics), the
+    metrics with a per-epoch ``history`` as :func:`train_vg`'s.
 
     ``question_text`` (A-int only) maps each question to its CLIP text embedding [D]; with it A-int
     reads the match token of every (proposal, question) pair and its checkpoint says so."""
@@ -356,9 +366,10 @@ def train_dialog(
     dim = next(iter(tokens.values())).shape[-1]
     mcfg = DialogModelConfig(len(tokenizer), dim, cfg.d_model, cfg.n_heads, cfg.enc_layers, cfg.dec_layers)
     model = DialogModel(mcfg)
-    opt, rng, losses = _optimizer(model, cfg), random.Random(cfg.seed), []
-    for _ in range(cfg.dialog_epochs):
+    opt, rng, losses, history = _optimizer(model, cfg), random.Random(cfg.seed), [], []
+    for epoch in range(cfg.dialog_epochs):
         model.train()
+        first = len(losses)
         for idx in _batches(len(examples), cfg.batch_size, rng):
             batch = [examples[i] for i in idx]
             regions = torch.stack([tokens[(b[0], b[1], b[4] if match else None)] for b in batch])
@@ -367,8 +378,9 @@ def train_dialog(
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))
+        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses[first:]))})
     model.eval()
-    metrics = {"examples": len(examples), "final_loss": float(np.mean(losses[-10:]))}
+    metrics = {"examples": len(examples), "final_loss": float(np.mean(losses[-10:])), "history": history}
     return model.checkpoint(tokenizer, role=role, match=match), metrics
 
 

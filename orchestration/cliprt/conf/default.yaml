@@ -1,7 +1,7 @@
 # The embedded study on one laptop: all 14 tasks, scripted teleoperation + STD, a tiny CLIP pretrained
 # on the sim's image-caption pairs (ela pretrain-clip builds and caches it). 20 trials per task (§5.5
 # runs 10), the same scene seeds for every variant and the random baseline, so that the findings pair
-# 160 Common and 120 Novel trials per claim (docs/cliprt.md estimates the cost: about 75 min, CLIP cached).
+# 160 Common and 120 Novel trials per claim (48.5 min measured with the CLIP cached, docs/cliprt.md).
 tasks: [point_to, pick_up, push_to, place_on, move_onto, slide_to, knock_over, flip,
         hide_under_cup, pour_into_bowl, stamp_next_to, close_laptop, open_drawer, open_trash_can]
 image_size: 96

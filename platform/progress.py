@@ -1,0 +1,138 @@
+"""Progress with an ETA for long work (rendering, collection, feature extraction), on stderr.
+
+On a terminal it is a rich progress bar (rich is a dependency already; tqdm would be another).
+Anywhere else (a job log, CI, a pipe) a bar would fill the log with carriage returns, so it prints a
+plain line each time another tenth of the work is done, and at the end: ``[render pairs] 3/10 shards
+(30%), 12 s, ETA 28 s``. ``ELA_PROGRESS=1`` forces the bar (e.g. under ``script`` or a notebook),
+``ELA_PROGRESS=0`` silences both.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, TextIO
+
+ENV = "ELA_PROGRESS"  # "1": always a bar, "0": nothing, unset: a bar on a TTY, else plain lines
+
+
+def _mode(stream: TextIO) -> str:
+    """``bar``, ``lines`` or ``off``: what ``stream`` gets under ``ELA_PROGRESS``."""
+    forced = os.environ.get(ENV, "").strip()
+    if forced == "0":
+        return "off"
+    if forced == "1":
+        return "bar"
+    isatty = getattr(stream, "isatty", None)
+    return "bar" if callable(isatty) and isatty() else "lines"
+
+
+def _seconds(s: float) -> str:
+    """``42 s``, ``3 min 05 s`` or ``2 h 07 min``."""
+    s = int(round(s))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
+
+
+def _rich_bar(stream: TextIO, label: str, unit: str) -> Any:
+    """A rich progress bar on ``stream``: label, bar, done/total unit, elapsed, ETA. stdout and stderr
+    are left alone (rich would move prints above the bar, onto the bar's stream)."""
+    from rich import progress as rp
+    from rich.console import Console
+
+    columns = [rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn()]
+    columns += [rp.TextColumn(unit), rp.TimeElapsedColumn(), rp.TextColumn("ETA"), rp.TimeRemainingColumn()]
+    console = Console(file=stream, force_terminal=True)  # ELA_PROGRESS=1 draws it off a terminal too
+    return rp.Progress(*columns, console=console, redirect_stdout=False, redirect_stderr=False)
+
+
+class Progress:
+    """``total`` units of work under ``label``: call ``update(n)`` as they finish, ``close()`` at the
+    end (or use it as a context manager). ``stream`` defaults to stderr; ``clock`` (seconds) is for
+    tests."""
+
+    def __init__(
+        self,
+        total: int,
+        label: str,
+        unit: str = "it",
+        stream: TextIO | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self.total, self.label, self.unit = int(total), label, unit
+        self.stream = stream if stream is not None else sys.stderr
+        self.clock = clock
+        self.done = 0
+        self._start = clock()
+        self._tenths = 0  # the tenths of the work a plain line has been printed for
+        self._closed = False
+        self.mode = _mode(self.stream) if self.total > 0 else "off"
+        self._bar: Any = None
+        if self.mode == "bar":
+            self._bar = _rich_bar(self.stream, label, unit)
+            self._task = self._bar.add_task(label, total=self.total)
+            self._bar.start()
+
+    def update(self, n: int = 1) -> None:
+        """``n`` more units are done."""
+        self.advance_to(self.done + n)
+
+    def advance_to(self, done: int) -> None:
+        """``done`` units in all are done (callbacks that report a running count)."""
+        done = min(int(done), self.total)
+        step, self.done = done - self.done, max(self.done, done)
+        if step <= 0 or self.mode == "off":
+            return
+        if self._bar is not None:
+            self._bar.update(self._task, advance=step)
+            return
+        tenths = self.done * 10 // self.total
+        if tenths > self._tenths or self.done == self.total:
+            self._tenths = tenths
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+
+    def line(self) -> str:
+        """The plain progress line: count, percent, elapsed and (before the end) the ETA."""
+        elapsed = self.clock() - self._start
+        text = f"[{self.label}] {self.done}/{self.total} {self.unit} ({100 * self.done // self.total}%), "
+        text += _seconds(elapsed)
+        if 0 < self.done < self.total:
+            text += f", ETA {_seconds(elapsed / self.done * (self.total - self.done))}"
+        return text
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._bar is not None:
+            self._bar.stop()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def progress_callback(
+    label: str, unit: str = "it", stream: TextIO | None = None
+) -> Callable[[int, int], None]:
+    """An ``on_progress(done, total)`` callback that shows a :class:`Progress`, made on its first call
+    (when the total is known) and closed when ``done`` reaches ``total``."""
+    state: dict[str, Progress] = {}
+
+    def on_progress(done: int, total: int) -> None:
+        bar = state.get("bar")
+        if bar is None:
+            bar = state["bar"] = Progress(total, label, unit, stream)
+        bar.advance_to(done)
+        if done >= total:
+            bar.close()
+
+    return on_progress
