@@ -17,8 +17,7 @@ import sys
 from dataclasses import dataclass
 
 from ela.orchestration.commands import key_value
-
-DISTRIBUTION = "ela-robotics"  # pyproject's [project].name; the import name is ela
+from ela.platform.provenance import DISTRIBUTION
 
 
 @dataclass(frozen=True)
