@@ -15,6 +15,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from ela.models.checkpoint import VocabCheckpoint
+from ela.models.text import SEP, SPECIALS
+
+SEP_ID = SPECIALS.index(SEP)  # the same id in every WordTokenizer vocabulary
 
 
 @dataclass
@@ -28,6 +31,9 @@ class DialogModelConfig:
     max_context: int = 256  # longest encoder text (caption + history + question), as in §3.4.4
     max_target: int = 25  # longest generated sequence, as in §3.4.4
     dropout: float = 0.1
+    # True: the text before the first [SEP] (the GST answerer's question, models/gst/data.py) gets its
+    # own segment embedding, so the model can tell the question it answers from the history
+    lead_segment: bool = False
 
 
 class DecoderBlock(nn.Module):
@@ -96,6 +102,8 @@ class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelC
         self.enc_pos = nn.Embedding(cfg.max_context, d)
         self.dec_pos = nn.Embedding(cfg.max_target + 1, d)
         self.segment = nn.Embedding(2, d)  # 0 image region, 1 text
+        # added to the lead text segment (lead_segment); absent from older checkpoints' configs
+        self.lead = nn.Parameter(torch.zeros(d)) if cfg.lead_segment else None
         layer = nn.TransformerEncoderLayer(
             d, cfg.n_heads, 4 * d, cfg.dropout, batch_first=True, norm_first=True
         )
@@ -109,10 +117,16 @@ class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelC
 
     def encode(self, regions: torch.Tensor, context: torch.Tensor) -> Memory:
         """``regions`` [B, R, region_dim] float, ``context`` [B, L] word ids (0 = pad) → :class:`Memory`."""
-        context = context[:, -self.cfg.max_context :]  # keep the most recent history
+        # keep the last max_context tokens (answer_context fits the question and the newest history)
+        context = context[:, -self.cfg.max_context :]
         b, r = regions.shape[:2]
-        pos = torch.arange(context.shape[1], device=context.device)
+        real = context != 0
+        # positions count real tokens only: a sequence reads the same left- or right-padded
+        pos = (real.long().cumsum(1) - 1).clamp(min=0)
         text = self.tok(context) + self.enc_pos(pos) + self.segment.weight[1]
+        if self.lead is not None:
+            before_sep = (context == SEP_ID).long().cumsum(1) == 0
+            text = text + (before_sep & real)[..., None] * self.lead
         image = self.region_proj(regions) + self.segment.weight[0]
         pad = torch.cat([torch.zeros(b, r, dtype=torch.bool, device=context.device), context == 0], dim=1)
         hidden = self.encoder(torch.cat([image, text], dim=1), src_key_padding_mask=pad)

@@ -13,16 +13,17 @@ from dataclasses import dataclass
 
 import torch
 
-from ela.models.dialog import DialogModel
+from ela.models.dialog import SEP_ID, DialogModel, DialogModelConfig
 from ela.models.text import WordTokenizer
 
 ROLES = ("teacher", "student", "questioner")  # teacher and student both learn answers
+MAX_CONTEXT = DialogModelConfig.max_context  # longest encoder text, tokens
 
 
 @dataclass
 class Example:
     image_id: int
-    context: list[int]  # caption [SEP] q1 a1 [SEP] … (and the question, for the teacher)
+    context: list[int]  # (the question [SEP], for the teacher) caption [SEP] q1 a1 [SEP] …
     target: list[int]  # BOS w_1 … w_S EOS
     silver: bool = False  # generated data: MCR applies, and the PPL filter chose it
 
@@ -35,9 +36,23 @@ def history_ids(tok: WordTokenizer, caption: str, rounds: Sequence[dict]) -> lis
     return ids
 
 
-def answer_context(tok: WordTokenizer, caption: str, rounds: Sequence[dict], question: str) -> list[int]:
-    """The teacher's context c_t = (d_<t, q_t): the history, [SEP], then the question."""
-    return [*history_ids(tok, caption, rounds), tok.sep_id, *tok.encode(question)]
+def answer_context(
+    tok: WordTokenizer,
+    caption: str,
+    rounds: Sequence[dict],
+    question: str,
+    history: Sequence[int] | None = None,
+    max_len: int = MAX_CONTEXT,
+) -> list[int]:
+    """The teacher's context c_t = (q_t, d_<t): the question first, [SEP], then the history.
+
+    The question leads so that it sits at the same positions in every example, whatever the length
+    of the history (with DialogModelConfig.lead_segment it also has its own segment embedding); a
+    history longer than ``max_len`` allows loses its oldest tokens. ``history`` (word ids) replaces
+    ``history_ids(tok, caption, rounds)``, for the attacks that perturb it."""
+    lead = [*tok.encode(question)[: max_len - 1], tok.sep_id]
+    history = list(history_ids(tok, caption, rounds) if history is None else history)
+    return lead + history[max(0, len(history) - (max_len - len(lead))) :]
 
 
 def target_ids(tok: WordTokenizer, text: str, max_len: int) -> list[int]:
@@ -111,7 +126,8 @@ def mcr_perturb(regions, context, mask_id: int, rate: float = 0.15, generator: t
     the (non-pad) word tokens with [MASK]. Returns new tensors; the inputs are left untouched."""
     drop = torch.rand(regions.shape[:2], generator=generator) < rate
     regions = regions.masked_fill(drop[..., None], 0.0)
-    hit = (torch.rand(context.shape, generator=generator) < rate) & (context != 0)
+    # words only: [SEP] stays, so the segments (the question before the first one) stay where they are
+    hit = (torch.rand(context.shape, generator=generator) < rate) & (context != 0) & (context != SEP_ID)
     return regions, context.masked_fill(hit, mask_id)
 
 

@@ -11,9 +11,9 @@ from ela.models.gst.iir import IIRConfig
 from ela.orchestration.gst.findings import FindingsConfig
 from ela.orchestration.gst.visdial_import import VisDialFiles
 from ela.orchestration.job import JobConfig, load_job_config
-from ela.platform.checks import above, at_least, fraction, non_empty
+from ela.platform.checks import above, at_least, fraction, non_empty, probability
 from ela.workers.gst.data import SimDialConfig
-from ela.workers.gst.roles import DialogTrainConfig
+from ela.workers.gst.learner import DialogTrainConfig
 
 
 @dataclass
@@ -34,8 +34,11 @@ class GSTConfig(JobConfig):
     clip: ClipConfig = field(default_factory=ClipConfig)
     dialog: DialogTrainConfig = field(default_factory=DialogTrainConfig)  # dialog.mcr: the MCR ablation
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
-    # passes over gold + silver for each student (0 = dialog.epochs)
+    # most passes over gold + silver for each student (0 = dialog.epochs)
     student_epochs: int = at_least(0, default=0)
+    # True: each student starts from its teacher's weights, so it has seen the gold dialogs at least as
+    # often as its teacher (False: from a random initialization)
+    student_warm_start: bool = True
     iterations: int = at_least(1, default=3)  # GST iterations; each student becomes the next teacher (§3.3)
     # training seeds: teacher, questioner and students trained this many times (seed + k)
     seeds: int = at_least(1, default=1)
@@ -45,8 +48,14 @@ class GSTConfig(JobConfig):
     silver_per_gold: float = at_least(0, default=0.0)
     iir: RetrievalConfig = field(default_factory=RetrievalConfig)  # in-domain image retrieval
     ppl: bool = True  # perplexity-based data selection (False: the "without PPL" ablation)
-    tau: float = above(0, default=50.0)  # the PPL threshold τ (§3.4.4)
+    tau: float = above(0, default=50.0)  # the PPL threshold τ (§3.4.4: 50, for VisDial's vocabulary)
+    # > 0: τ is fitted instead, as the perplexity below which this share of iteration 1's silver
+    # answers lies (§3.4.2 kept 32% of VisDial's), and kept for later iterations; 0: τ as given
+    tau_keep: float = probability(default=0.0)
     rounds: int = at_least(1, default=10)  # rounds per generated dialog
+    # SimDial: a generated question that is none of SimDial's forms (sim/gst/question_forms.py) is
+    # asked again up to this many times (0: never; real VisDial: never)
+    reask: int = at_least(0, default=3)
     actors: int = at_least(1, default=2)  # generator actors
     shard_size: int = at_least(1, default=25)  # images per generation shard
     # validation images drawn with their gold and silver dialogs per iteration
@@ -72,9 +81,16 @@ def role_params(cfg: GSTConfig, role: str, k: int = 0, iteration: int = 0) -> di
     student = role == "student"
     epochs = cfg.student_epochs if student and cfg.student_epochs else cfg.dialog.epochs
     out = {"role": role, "iteration": iteration, "seed": cfg.dialog.seed + k, "epochs": epochs,
-           "mcr": cfg.dialog.mcr, "gold_fraction": cfg.gold_fraction}  # fmt: skip
+           "patience": cfg.dialog.patience, "holdout": cfg.dialog.holdout, "mcr": cfg.dialog.mcr,
+           "gold_fraction": cfg.gold_fraction}  # fmt: skip
     if student:
-        out |= {"ppl": cfg.ppl, "tau": cfg.tau, "iir": cfg.iir.enabled}
+        out |= {
+            "ppl": cfg.ppl,
+            "tau": cfg.tau,
+            "tau_keep": cfg.tau_keep,
+            "iir": cfg.iir.enabled,
+            "warm_start": cfg.student_warm_start,
+        }
     return out
 
 

@@ -1,20 +1,17 @@
 """The stages of the GST job (see gst_iter.py) on the staged-job base (orchestration/job.py): each a
 method whose result is kept in the run's ``state.json`` and whose MLflow run is nested under the
-job's, so a resumed job skips what finished."""
+job's, so a resumed job skips what finished. The iterations' stages are in
+orchestration/gst/iteration.py."""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import random
-import time
 from pathlib import Path
 from typing import Any
 
 import ray
-import torch
 
-from ela.models.gst.iir import fit_gaussian, select_in_domain_with_scores
 from ela.models.text import WordTokenizer
 from ela.orchestration.commands.pretrain_clip import clip_checkpoint
 from ela.orchestration.gst.config import GSTConfig, role_params
@@ -26,29 +23,21 @@ from ela.orchestration.gst.findings import (
     load_results,
     teacher_margin,
 )
-from ela.orchestration.gst.report import log_report, log_robustness, sample_figure
+from ela.orchestration.gst.iteration import IterationStages, metric_view, seed_prefix, write_compact
+from ela.orchestration.gst.report import log_report, log_robustness
 from ela.orchestration.gst.visdial_import import import_visdial
 from ela.orchestration.job import StagedJob
-from ela.platform.store import RunStore
 from ela.platform.visdial import read_dense_rounds, write_dense, write_dialogs
-from ela.workers.gst.actors import GenerationActor, evaluate_checkpoint, robustness_of, train_dialog_model
+from ela.workers.gst.actors import evaluate_checkpoint, robustness_of, train_dialog_model
 from ela.workers.gst.baselines import AnswerPrior, RandomRanking
 from ela.workers.gst.data import GOLD_SPLITS, RegionWorker, SceneWorker, n_shards, read_regions, read_scenes
-from ela.workers.gst.roles import (
-    PerplexityFilter,
-    Questioner,
-    Teacher,
-    generate_dialogs,
-    judge_against_scenes,
-    merge_units,
-    silver_accuracy,
-)
+from ela.workers.gst.roles import merge_units
 
 SPLITS = (*GOLD_SPLITS, "pool", "ood")
 BASELINE_UNITS = "eval/baselines.json"  # the reference rankings' per-round units, val and test
 
 
-class GSTJob(StagedJob):
+class GSTJob(IterationStages, StagedJob):
     name = "gst"
     cfg: GSTConfig
     # resume=<run id> findings.no_ppl=<id> ...: a finished job recomputes its findings with other runs' ids
@@ -87,13 +76,13 @@ class GSTJob(StagedJob):
         self.stage("iir", lambda: self.retrieve(gold["n_train"]))
         rows = self.models(0)
         for k in range(1, cfg.seeds):  # training seeds beyond the first: the same data, other inits
-            self.stage(f"seed{k}", lambda k=k: _metric_view(list(self.models(k).values())[-1]), {"seed": k})
+            self.stage(f"seed{k}", lambda k=k: metric_view(list(self.models(k).values())[-1]), {"seed": k})
         return rows
 
     def models(self, k: int) -> dict[str, dict]:
         """Teacher, questioner, the GST iterations and the attacks with training seed ``seed + k`` (stage
         names prefixed ``seed<k>/`` beyond the first); returns the teacher's and students' VisDial rows."""
-        cfg, p = self.cfg, _prefix(k)
+        cfg, p = self.cfg, seed_prefix(k)
         for role in ("teacher", "questioner"):
             self.stage(f"{p}{role}", lambda role=role: self.train(role, role, k), role_params(cfg, role, k))
         teacher = self.state[f"{p}teacher"]["checkpoint"]
@@ -131,13 +120,13 @@ class GSTJob(StagedJob):
                 metrics = baseline.evaluate(dialogs, dense)
                 units.setdefault(name, {})[split] = metrics.pop("units")
                 out |= {f"{name}/{k if split == 'val' else f'test_{k}'}": v for k, v in metrics.items()}
-        _write_compact(self.store, BASELINE_UNITS, units)
+        write_compact(self.store, BASELINE_UNITS, units)
         return out
 
     def offline_check(self, k: int) -> dict:
         """The teacher's NDCG margin over the answer prior on val, with its interval, said and logged
         before any silver data is generated: a teacher that does not beat it has not learned to look."""
-        teacher = self.store.read_json(self.state[f"{_prefix(k)}eval/teacher"]["units"])["val"]
+        teacher = self.store.read_json(self.state[f"{seed_prefix(k)}eval/teacher"]["units"])["val"]
         prior = self.store.read_json(BASELINE_UNITS)["prior"]["val"]
         if not any(v is not None for v in teacher["ndcg"]):
             self.say("offline check skipped: no dense relevance on val")
@@ -154,11 +143,11 @@ class GSTJob(StagedJob):
         """This run's per-unit results (written to report/units.json for other runs to pair with), the
         runs named in ``findings.*`` for the ablation and low-data rows, and every claim's row."""
         cfg = self.cfg
-        run = {"config": {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "tau": cfg.tau,
+        run = {"config": {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "tau": self.tau(1),
                           "gold_fraction": cfg.gold_fraction, "iterations": cfg.iterations, "seed": cfg.seed,
                           "seeds": cfg.seeds, "epsilons": list(cfg.epsilons)},
                "seeds": [self.seed_results(k) for k in range(cfg.seeds)]}  # fmt: skip
-        _write_compact(self.store, UNITS, run)
+        write_compact(self.store, UNITS, run)
         ablations = {}
         for key, (_, _, _, override) in ABLATIONS.items():
             field = key.replace("-", "_")  # no-ppl: findings.no_ppl
@@ -170,7 +159,7 @@ class GSTJob(StagedJob):
 
     def seed_results(self, k: int) -> dict[str, Any]:
         """Training seed index ``k``'s per-unit results, as orchestration/gst/findings.py reads them."""
-        cfg, p, read = self.cfg, _prefix(k), self.store.read_json
+        cfg, p, read = self.cfg, seed_prefix(k), self.store.read_json
         stages = {"teacher": f"{p}eval/teacher"}
         stages |= {f"student-iter{i}": f"{p}iter{i}/evaluate" for i in range(1, cfg.iterations + 1)}
         evals = {model: read(self.state[stage]["units"])["val"] for model, stage in stages.items()}
@@ -191,7 +180,7 @@ class GSTJob(StagedJob):
         NDCGs land in eval/."""
         from ela.models.gst.mlm import train_mlm
 
-        cfg, p = self.cfg, _prefix(k)
+        cfg, p = self.cfg, seed_prefix(k)
         vocab = self.store.read_json("gold/vocab.json")
         corpus = [" ".join([d["caption"], *(x for r in d["rounds"] for x in (r["question"], r["answer"]))])
                   for d in self.gold("train")]  # fmt: skip
@@ -206,7 +195,7 @@ class GSTJob(StagedJob):
                 for name, path in checkpoints.items()}  # fmt: skip
         results = {name: ray.get(ref) for name, ref in refs.items()}
         units = f"eval/{p}robustness.json"
-        _write_compact(self.store, units, {name: r.pop("units") for name, r in results.items()})
+        write_compact(self.store, units, {name: r.pop("units") for name, r in results.items()})
         log_robustness(self.tracker, results, cfg.epsilons, cfg.mask_rates, self.say)
         return {f"{name}/{key}": v for name, r in results.items() for key, v in r.items()} | {"units": units}
 
@@ -288,20 +277,23 @@ class GSTJob(StagedJob):
             s for s in ("val", "test") if Path(self.store.path("gold", f"{s}.json")).exists() and self.gold(s)
         ]
 
-    def train(self, role: str, name: str, k: int = 0, silver_stages: tuple[str, ...] = ()) -> dict:
+    def train(
+        self, role: str, name: str, k: int = 0, silver_stages: tuple[str, ...] = (), init: str = ""
+    ) -> dict:
         """Train ``role`` with training seed ``dialog.seed + k`` (dialog.seed is the job's, gst/config.py;
-        dialog.mcr the MCR switch) into ``checkpoints/[seed<k>/]<name>.pt``."""
+        dialog.mcr the MCR switch) into ``checkpoints/[seed<k>/]<name>.pt``, from checkpoint ``init``'s
+        weights if given."""
         cfg = dataclasses.replace(self.cfg.dialog, seed=self.cfg.dialog.seed + k)
         if role == "student" and self.cfg.student_epochs:
             cfg = dataclasses.replace(cfg, epochs=self.cfg.student_epochs)
-        path = self.store.path("checkpoints", f"{_prefix(k)}{name}.pt")
+        path = self.store.path("checkpoints", f"{seed_prefix(k)}{name}.pt")
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         gold = [{**d, "rounds": [{k: r[k] for k in ("question", "answer")} for r in d["rounds"]]}
                 for d in self.gold("train")]  # fmt: skip
         vocab = self.store.read_json("gold/vocab.json")
         task = train_dialog_model.options(num_cpus=cfg.threads)
         metrics = ray.get(
-            task.remote(cfg, vocab, role, gold, self.regions, path, self.store, list(silver_stages))
+            task.remote(cfg, vocab, role, gold, self.regions, path, self.store, list(silver_stages), init)
         )
         return {**metrics, "checkpoint": path}
 
@@ -322,133 +314,10 @@ class GSTJob(StagedJob):
             metrics = merge_units([r["units"] for (s, _), r in zip(jobs, results, strict=True) if s == split])
             units[split] = metrics.pop("units")
             out.update({(k if split == "val" else f"test_{k}"): v for k, v in metrics.items()})
-        out["units"] = _write_compact(self.store, f"eval/{name}.json", units)
+        out["units"] = write_compact(self.store, f"eval/{name}.json", units)
         return out
-
-    def retrieve(self, n_gold: int) -> dict:
-        """IIR: a Gaussian over the gold images' CLIP features; keep the M most likely unlabeled images."""
-        cfg = self.cfg
-        regions = ray.get(self.regions)
-        gold_ids = [d["image_id"] for d in self.gold("train")]
-        pool = [(s["image_id"], split) for split in ("pool", "ood") for s in read_scenes(self.store, split)]
-        m = min(len(pool), round(cfg.silver_per_gold * n_gold) if cfg.silver_per_gold > 0 else cfg.iir.top_m)
-        if cfg.iir.enabled:
-            model = fit_gaussian(torch.stack([regions[i][0] for i in gold_ids]).double(), cfg.iir)
-            pool_features = torch.stack([regions[i][0] for i, _ in pool]).double()
-            order, _ = select_in_domain_with_scores(model, pool_features, m, cfg.iir.chunk_size)
-            chosen = [pool[i] for i in order.tolist()]
-        else:
-            chosen = random.Random(cfg.seed).sample(pool, m)
-        captions = {
-            s["image_id"]: s["caption"] for split in ("pool", "ood") for s in read_scenes(self.store, split)
-        }
-        images = [{"image_id": i, "caption": captions[i]} for i, _ in chosen]
-        self.store.write_json("iir.json", images)
-        n_ood = sum(split == "ood" for _, split in pool)
-        kept_ood = sum(split == "ood" for _, split in chosen)
-        return {"retrieved": m, "pool": len(pool), "ood_in_pool": n_ood, "ood_rejected": n_ood - kept_ood,
-                "in_domain_precision": 1 - kept_ood / max(1, m)}  # fmt: skip
-
-    def iteration(self, it: int, teacher: str, k: int = 0) -> dict:
-        """One GST iteration's stages (of training seed index ``k``), nested under its run; returns the
-        student's headline metrics."""
-        cfg, store, p = self.cfg, self.store, _prefix(k)
-        images = store.read_json("iir.json")
-        shards = [images[i : i + cfg.shard_size] for i in range(0, len(images), cfg.shard_size)]
-        questioner = self.state[f"{p}questioner"]["checkpoint"]
-        silver, filtered = f"silver/{p}iter{it}", f"filtered/{p}iter{it}"
-
-        def generate() -> dict:
-            make = lambda slot: GenerationActor.remote(store, questioner, teacher, cfg.sampling, self.regions)  # noqa: E731
-            start = time.perf_counter()
-            report = self.fleet(f"generate {p}iter{it}", make, "generate_shard", list(range(len(shards))),
-                                cfg.actors, lambda i: store.is_done(silver, i),
-                                lambda i: (silver, i, shards[i], cfg.rounds, seed))  # fmt: skip
-            made = sum(r["dialogs"] for r in report.results.values())
-            return {"silver_dialogs": len(images), "restarts": report.restarts,
-                    "dialogs_per_second": made / max(1e-9, time.perf_counter() - start)}  # fmt: skip
-
-        def filter_silver() -> dict:
-            flt = PerplexityFilter(cfg.tau, enabled=cfg.ppl)
-            kept = total = 0
-            for index in store.done_indices(silver):
-                store.write_jsonl(filtered, index, flt.apply(store.read_jsonl(silver, index)))
-                kept, total = kept + flt.stats["kept"], total + flt.stats["total"]
-            return {"kept": kept, "total": total, "kept_fraction": kept / max(1, total)}
-
-        name, seed = f"{p}iter{it}", cfg.seed * 7919 + it * 104729 + k * 15_485_863
-        generated = {"iteration": it, "images": len(images), "shards": len(shards), "rounds": cfg.rounds,
-                     "seed": seed, "sampling": dataclasses.asdict(cfg.sampling)}  # fmt: skip
-        self.stage(f"{name}/generate", generate, generated)
-        self.stage(f"{name}/filter", filter_silver, {"iteration": it, "ppl": cfg.ppl, "tau": cfg.tau})
-        so_far = tuple(f"filtered/{p}iter{i}" for i in range(1, it + 1))  # silver accumulates (§3.3)
-        its, state = range(1, it + 1), self.state  # the silver so far: what the student learns from
-        counts = {"silver_dialogs": sum(state[f"{p}iter{i}/generate"]["silver_dialogs"] for i in its),
-                  "silver_rounds_kept": sum(state[f"{p}iter{i}/filter"]["kept"] for i in its)}  # fmt: skip
-        self.stage(f"{name}/student", lambda: self.train("student", f"student-iter{it}", k, so_far),
-                   role_params(cfg, "student", k, it) | counts)  # fmt: skip
-        student = self.state[f"{name}/student"]["checkpoint"]
-        self.stage(f"{name}/evaluate", lambda: self.evaluate(student, f"{p}student-iter{it}"),
-                   {"model": f"student-iter{it}", "iteration": it})  # fmt: skip
-        self.stage(f"{name}/samples", lambda: self.samples(it, teacher, k))
-        self.stage(f"{name}/judge", lambda: self.judge(it, teacher, k))
-        return _metric_view(self.state[f"{name}/evaluate"])
-
-    def judge(self, it: int, teacher: str, k: int = 0) -> dict:
-        """§3.7 automated: student vs its teacher on the same generated questions about validation
-        scenes (win/lose/tie), and the accuracy of the silver answers the filter kept and dropped."""
-        cfg, p = self.cfg, _prefix(k)
-        images = [s for s in read_scenes(self.store, "val") if s["graph"]][: cfg.judge_images]
-        if not images:  # real VisDial: no scene graph to judge against
-            return {"judged": 0}
-        regions = ray.get(self.regions)
-        questioner = Questioner(self.state[f"{p}questioner"]["checkpoint"], cfg.sampling)
-        student = Teacher(self.state[f"{p}iter{it}/student"]["checkpoint"])
-        result = judge_against_scenes(
-            questioner, Teacher(teacher), student, images, regions, cfg.rounds, cfg.seed + k
-        )
-        graphs = {s["image_id"]: s["graph"] for s in read_scenes(self.store, "pool")}
-        result.update(silver_accuracy(self.store.iter_jsonl(f"filtered/{p}iter{it}"), graphs))
-        return result
-
-    def samples(self, it: int, teacher: str, k: int = 0) -> dict:
-        """Fig. 3.5: validation scenes beside their gold dialog and a silver one by this iteration's pair."""
-        from ela.workers.gst.data import read_images
-
-        gold = self.gold("val")[: self.cfg.samples]
-        regions = ray.get(self.regions)
-        q = Questioner(self.state[f"{_prefix(k)}questioner"]["checkpoint"], self.cfg.sampling)
-        silver = generate_dialogs(q, Teacher(teacher), gold, regions, self.cfg.rounds, self.cfg.seed + it)
-        images, ids = read_images(self.store, "val", 0)
-        by_id = dict(zip(ids.tolist(), images, strict=True))
-        fig = sample_figure([(by_id.get(g["image_id"]), g, s) for g, s in zip(gold, silver, strict=True)])
-        self.tracker.log_figure(fig, f"samples/iter{it}.png")
-        self.tracker.log_text("\n\n".join(_dialog_text(s) for s in silver), f"samples/iter{it}.txt")
-        return {"samples": len(silver)}
-
-
-def _prefix(k: int) -> str:
-    """The stage-name and file prefix of training seed index ``k``: none for the first, else seed<k>/."""
-    return f"seed{k}/" if k else ""
-
-
-def _write_compact(store: RunStore, name: str, obj: Any) -> str:
-    """``obj`` as one-line JSON at ``name`` in the run directory (per-unit lists stay small); returns name."""
-    store.write_bytes(name, json.dumps(obj, allow_nan=False).encode())
-    return name
 
 
 def _as_dict(dialog) -> dict:
     rounds = [dataclasses.asdict(r) for r in dialog.rounds]
     return {"image_id": dialog.image_id, "caption": dialog.caption, "rounds": rounds}
-
-
-def _metric_view(metrics: dict) -> dict:
-    return {k: v for k, v in metrics.items() if k in ("ndcg", "mrr", "r@1", "r@5", "r@10", "mean")}
-
-
-def _dialog_text(d: dict) -> str:
-    lines = [f"image {d['image_id']}: {d['caption']}"]
-    lines += [f"  Q: {r['question']}  A: {r['answer']}" + (f"  (ppl {r['ppl']:.1f})" if "ppl" in r else "")
-              for r in d["rounds"]]  # fmt: skip
-    return "\n".join(lines)

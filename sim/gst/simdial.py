@@ -33,12 +33,13 @@ class Fact:
     value: str
 
 
-def _label(category: str) -> str:
+def label(category: str) -> str:
+    """A category as words: toy_car → toy car."""
     return category.replace("_", " ")
 
 
 def plural(category: str) -> str:
-    word = _label(category)
+    word = label(category)
     if word.endswith(("s", "x", "ch", "sh")):
         return word if word.endswith(("dice", "glasses", "scissors")) else word + "es"
     if word.endswith("y") and word[-2:-1] not in "aeiou":
@@ -73,7 +74,7 @@ def _phrasings(fact: Fact) -> list[str]:
         return SIZE_WORDS.get(v, [v])
     if fact.kind == "unknown":
         return ["i can't tell", "hard to say", "i cannot see it well", "not sure"]
-    return [t.format(_label(v)) for t in templates[fact.kind]]
+    return [t.format(label(v)) for t in templates[fact.kind]]
 
 
 def relevance(truth: Fact, option: Fact) -> float:
@@ -123,13 +124,11 @@ class SimQuestioner:
         if self.rng.random() < 0.5:
             obj = self._pick()
             q = self.rng.choice(["is there a {}?", "do you see a {}?", "can you see any {}?"])
-            return q.format(_label(obj["category"])), Fact("yesno", "yes") if self._seen(obj) else Fact(
+            return q.format(label(obj["category"])), Fact("yesno", "yes") if self._seen(obj) else Fact(
                 "unknown", "unknown"
             )
         cat = self.rng.choice(self.absent)
-        return self.rng.choice(["is there a {}?", "do you see a {}?"]).format(_label(cat)), Fact(
-            "yesno", "no"
-        )
+        return self.rng.choice(["is there a {}?", "do you see a {}?"]).format(label(cat)), Fact("yesno", "no")
 
     def _q_count(self):
         if self.rng.random() < 0.3:
@@ -149,7 +148,7 @@ class SimQuestioner:
     def _q_color(self):
         obj = self._pick()
         q = self.rng.choice(["what color is the {}?", "what colour is the {}?", "which color is the {}?"])
-        return q.format(_label(obj["category"])), self._color_of(obj)
+        return q.format(label(obj["category"])), self._color_of(obj)
 
     def _q_it_color(self):
         return self.rng.choice(["what color is it?", "and its colour?"]), self._color_of(self.focus)
@@ -170,7 +169,7 @@ class SimQuestioner:
     def _q_size(self):
         obj = self._pick()
         q = self.rng.choice(["is the {} big or small?", "how big is the {}?", "what size is the {}?"])
-        return q.format(_label(obj["category"])), self._size_of(obj)
+        return q.format(label(obj["category"])), self._size_of(obj)
 
     def _q_it_size(self):
         return self.rng.choice(["is it big?", "how big is it?"]), self._size_of(self.focus)
@@ -193,11 +192,11 @@ class SimQuestioner:
 
     def _q_left(self):
         obj = self._pick()
-        return f"what is to the left of the {_label(obj['category'])}?", self._neighbour(obj, "left of")
+        return f"what is to the left of the {label(obj['category'])}?", self._neighbour(obj, "left of")
 
     def _q_right(self):
         obj = self._pick()
-        return f"what is to the right of the {_label(obj['category'])}?", self._neighbour(obj, "right of")
+        return f"what is to the right of the {label(obj['category'])}?", self._neighbour(obj, "right of")
 
     def _q_it_near(self):
         rel = self.rng.choice(["left of", "right of", "behind", "in front of"])
@@ -215,7 +214,7 @@ class SimQuestioner:
             r == {"subject": a["id"], "relation": rel, "object": b["id"]}
             for r in self.graph.get("relations", [])
         )
-        q = f"is the {_label(a['category'])} {rel} the {_label(b['category'])}?"
+        q = f"is the {label(a['category'])} {rel} the {label(b['category'])}?"
         return q, Fact("yesno", "yes" if holds else "no")
 
     def _q_table(self):
@@ -235,7 +234,7 @@ def distractor_facts(truth: Fact, graph: dict, categories: list[str]) -> list[Fa
         "color": [Fact("color", c) for c in COLORS],
         "category": [Fact("category", c) for c in categories],
         "size": [Fact("size", s) for s in SIZES],
-        "object": [Fact("object", f"{c} {_label(k)}") for c in COLORS for k in categories[:12]]
+        "object": [Fact("object", f"{c} {label(k)}") for c in COLORS for k in categories[:12]]
         + [Fact("object", "nothing")],
         "table": [Fact("table", c) for c in COLORS],
         "light": [Fact("light", v) for v in LIGHTING],
@@ -325,7 +324,7 @@ def judge(truth: Fact, answer: str) -> bool:
         return any(w in answer.lower() for w in SIZE_WORDS[truth.value] + [truth.value]) or (
             truth.value == "large" and "big" in words
         )
-    return all(w in words for w in _label(truth.value).split())
+    return all(w in words for w in label(truth.value).split())
 
 
 _COUNT_ALL = ("how many objects are there?", "how many things are on the table?")
@@ -342,7 +341,7 @@ def truth_of(question: str, graph: dict, categories: list[str]) -> Fact | None:
     q = " ".join(question.lower().replace("colour", "color").split())
     q = re.sub(r"\s+\?", "?", q)
     asker = SimQuestioner(graph, categories, random.Random(0))
-    by_label = {_label(c): c for c in categories} | {plural(c): c for c in categories}
+    by_label = {label(c): c for c in categories} | {plural(c): c for c in categories}
 
     def unique(label: str) -> dict | None:
         cat = by_label.get(label)

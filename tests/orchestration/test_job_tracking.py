@@ -179,7 +179,7 @@ def test_gst_stage_runs_carry_role_iteration_silver_counts_and_curves(no_ray: Pa
     from ela.orchestration.gst.config import parse
     from ela.orchestration.gst.stages import GSTJob
 
-    def train(self, role: str, name: str, k: int = 0, silver_stages: tuple = ()) -> dict:
+    def train(self, role: str, name: str, k: int = 0, silver_stages: tuple = (), init: str = "") -> dict:
         path = self.store.path("checkpoints", f"{name}.pt")
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_bytes(b"m")
@@ -191,7 +191,9 @@ def test_gst_stage_runs_carry_role_iteration_silver_counts_and_curves(no_ray: Pa
     monkeypatch.setattr(GSTJob, "evaluate", lambda self, checkpoint, name: {"ndcg": 0.5})
     for method in ("offline_check", "samples", "judge"):
         monkeypatch.setattr(GSTJob, method, lambda self, *a, **kw: {})
-    cfg = parse(["telemetry=false", "iterations=2", "robustness=false", "tau=40", "shard_size=25"])
+    cfg = parse(
+        ["telemetry=false", "iterations=2", "robustness=false", "tau=40", "tau_keep=0", "shard_size=25"]
+    )
     with GSTJob(cfg) as job:
         job.store.write_json("iir.json", [{"image_id": i, "caption": "c"} for i in range(30)])
         job.models(0)
@@ -213,7 +215,7 @@ def test_gst_stage_runs_carry_role_iteration_silver_counts_and_curves(no_ray: Pa
     assert student["silver_dialogs"] == "60"  # 30 images in each of the two iterations so far
     assert student["silver_rounds_kept"] == "0"  # the stubbed generators wrote no rounds
     assert steps["generate"].data.params["images"] == "30" and steps["generate"].data.params["shards"] == "2"
-    assert steps["filter"].data.params == {"iteration": "2", "ppl": "True", "tau": "40.0"}
+    assert steps["filter"].data.params == {"iteration": "2", "ppl": "True", "tau": "40.0", "tau_keep": "0.0"}
     assert steps["evaluate"].data.params == {"iteration": "2", "model": "student-iter2"}
     assert _losses(steps["student"].info.run_id) == [(1, 0.9), (2, 0.5), (3, 0.25)]
     assert _artifacts(steps["student"].info.run_id) == ["checkpoints/student-iter2.pt"]

@@ -158,3 +158,19 @@ def test_truth_of_recovers_the_questioners_facts():
     assert judged > 250
     assert truth_of("what colour is the apple?", graph, CATEGORIES) is None  # two apples: ambiguous
     assert truth_of("tell me a story", graph, CATEGORIES) is None
+
+
+def test_every_gold_question_has_a_form_and_malformed_ones_have_none():
+    from ela.sim.gst.question_forms import question_kind
+    from ela.sim.world.objects import CATEGORIES as WORLD
+
+    categories = tuple(sorted(WORLD))
+    for seed in range(40):
+        dialog, truths, _ = make_dialog(_graph(), seed, "a table", list(categories), seed=seed, rounds=10)
+        for r in dialog.rounds:
+            assert question_kind(r.question, categories) is not None, r.question
+    for q in ("what is to it?", "and its colour it?", "what is to to the right right of the donut?",
+              "how many toy are there?", "is the room?", "what is the elephant thing?"):  # fmt: skip
+        assert question_kind(q, categories) is None, q
+    assert question_kind("How many  mugs are there ?", categories) == "count"
+    assert question_kind("is the mug behind the plate?", categories) == "relation"

@@ -13,7 +13,7 @@ from ela.models.text import WordTokenizer
 from ela.platform.store import RunStore
 from ela.workers.fleet import run_fleet
 from ela.workers.gst.actors import GenerationActor
-from ela.workers.gst.roles import DialogLearner, DialogTrainConfig
+from ela.workers.gst.learner import DialogLearner, DialogTrainConfig
 
 COLORS = ["red", "green", "blue", "yellow"]
 STAGE, ROUNDS, SEED = "silver/iter1", 3, 7919

@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
+import torch
 from toy_dialogs import toy_world
 
+from ela.models.dialog import DialogModel
+from ela.models.gst.data import dialog_examples
 from ela.models.text import WordTokenizer
+from ela.workers.gst.learner import DialogLearner, DialogTrainConfig, heldout_loss, split_holdout
 from ela.workers.gst.roles import (
-    DialogLearner,
-    DialogTrainConfig,
     PerplexityFilter,
     Questioner,
     Teacher,
@@ -28,7 +30,7 @@ def trained(tmp_path_factory):
     texts += [r["question"] for d in dialogs for r in d["rounds"]]
     tok = WordTokenizer.build(texts)
     cfg = DialogTrainConfig(
-        d_model=48, n_heads=2, enc_layers=1, dec_layers=1, epochs=40, batch_size=32, lr=3e-3
+        d_model=48, n_heads=2, enc_layers=1, dec_layers=1, epochs=40, batch_size=32, lr=3e-3, holdout=0.0
     )
     learner = DialogLearner(cfg, tok)
     teacher = learner.train("teacher", dialogs, regions, str(out / "teacher.pt"))
@@ -42,8 +44,42 @@ def test_learner_lowers_the_loss_and_writes_a_checkpoint(trained):
     assert questioner["loss"] < 0.3 * questioner["first_loss"]
     assert (out / "teacher.pt").exists() and (out / "questioner.pt").exists()
     history = teacher["history"]  # one mean loss per epoch, for the driver's train/loss curve
-    assert [row["epoch"] for row in history] == list(range(1, 41))
+    assert [row["epoch"] for row in history] == list(range(1, teacher["epochs_run"] + 1))
     assert history[-1]["loss"] < 0.3 * history[0]["loss"] and history[0]["loss"] <= teacher["first_loss"]
+
+
+def test_learner_stops_on_the_held_out_loss_and_keeps_the_best_epoch(tmp_path):
+    regions, dialogs = toy_world(48, seed=0, colors=COLORS, n_options=N_OPTIONS)
+    tok = WordTokenizer.build([d["caption"] for d in dialogs] + [t for d in dialogs for r in d["rounds"]
+                              for t in (r["question"], *r["options"])])  # fmt: skip
+    cfg = DialogTrainConfig(d_model=48, n_heads=2, enc_layers=1, dec_layers=1, epochs=40, batch_size=32,
+                            lr=3e-3, holdout=0.1, patience=2)  # fmt: skip
+    teacher = DialogLearner(cfg, tok).train("teacher", dialogs, regions, str(tmp_path / "t.pt"))
+    val = [row["val_loss"] for row in teacher["history"]]
+    assert teacher["best_epoch"] == 1 + val.index(min(val)) and teacher["val_loss"] == min(val)
+    # it ran until `patience` epochs brought nothing better, or to the last epoch
+    assert teacher["epochs_run"] == 40 or teacher["epochs_run"] - teacher["best_epoch"] == cfg.patience
+    # the checkpoint holds the best epoch's weights: its held-out loss is that epoch's
+    fit, held = split_holdout(dialogs, cfg.holdout, cfg.seed)
+    assert (
+        len(held) == 5 and len(fit) == 43 and not {d["image_id"] for d in held} & {d["image_id"] for d in fit}
+    )
+    model, _, _ = DialogModel.from_checkpoint(str(tmp_path / "t.pt"))
+    examples = [e for d in held for e in dialog_examples(tok, d, "teacher")]
+    assert heldout_loss(model, examples, regions, 32) == pytest.approx(teacher["val_loss"], rel=1e-5)
+    assert teacher["heldout_examples"] == len(examples)
+
+
+def test_warm_start_begins_where_the_initial_checkpoint_ended(trained, tmp_path):
+    out, tok, regions, dialogs, teacher, _ = trained
+    cfg = DialogTrainConfig(
+        d_model=48, n_heads=2, enc_layers=1, dec_layers=1, epochs=1, batch_size=32, lr=1e-4
+    )
+    warm = DialogLearner(cfg, tok).train("student", dialogs, regions, str(tmp_path / "s.pt"),
+                                         init=str(out / "teacher.pt"))  # fmt: skip
+    cold = DialogLearner(cfg, tok).train("student", dialogs, regions, str(tmp_path / "c.pt"))
+    assert warm["first_loss"] < 0.3 * cold["first_loss"]
+    assert warm["first_loss"] < 2 * teacher["loss"]
 
 
 def test_evaluator_ranks_the_true_option_first_on_held_out_images(trained):
@@ -118,5 +154,20 @@ def test_student_trains_on_gold_plus_filtered_silver_with_mcr(trained, tmp_path)
     metrics = DialogLearner(cfg, tok).train(
         "student", dialogs[:8], regions, str(tmp_path / "s.pt"), silver=silver
     )
-    # 8 gold dialogs x 3 rounds, plus the kept silver rounds (2 of 3 per dialog)
-    assert metrics["examples"] == 24 + 16
+    # 7 gold dialogs x 3 rounds (one of the 8 is held out), plus the kept silver rounds (2 of 3 per dialog)
+    assert metrics["examples"] == 21 + 16 and metrics["heldout_examples"] == 3
+
+
+def test_questioner_asks_again_what_fails_the_form_test(trained):
+    out, _, regions, dialogs, _, _ = trained
+    images = [{"image_id": d["image_id"], "caption": d["caption"], "rounds": []} for d in dialogs[:6]]
+    trusting = Questioner(str(out / "questioner.pt"), well_formed=lambda q: True, reask=3)
+    trusting.ask(images, regions, torch.Generator().manual_seed(0))
+    assert trusting.stats == {"asked": 6, "reasked": 0, "malformed": 0}
+    never = Questioner(str(out / "questioner.pt"), well_formed=lambda q: False, reask=2)
+    never.ask(images, regions, torch.Generator().manual_seed(0))
+    assert never.stats == {"asked": 6, "reasked": 12, "malformed": 6}
+    # a form the trained questioner never writes is re-asked until its word appears or tries run out
+    picky = Questioner(str(out / "questioner.pt"), well_formed=lambda q: "color" in q, reask=5)
+    asked = picky.ask(images, regions, torch.Generator().manual_seed(0))
+    assert picky.stats["malformed"] == sum("color" not in q for q in asked)

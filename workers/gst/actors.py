@@ -10,25 +10,26 @@ import torch
 from ela.models.decoding import SamplingConfig
 from ela.models.text import WordTokenizer
 from ela.platform.store import RunStore
-from ela.workers.gst.roles import (
-    DialogLearner,
-    DialogTrainConfig,
-    Questioner,
-    Teacher,
-    VisDialEvaluator,
-    generate_dialogs,
-)
+from ela.workers.gst.learner import DialogLearner, DialogTrainConfig
+from ela.workers.gst.roles import Questioner, Teacher, VisDialEvaluator, generate_dialogs
 
 
 class GenerationWorker:
     """Holds a questioner and a teacher and turns a shard of unlabeled images into silver dialogs."""
 
     def __init__(
-        self, store: RunStore, questioner: str, teacher: str, sampling: SamplingConfig, regions: dict
+        self,
+        store: RunStore,
+        questioner: str,
+        teacher: str,
+        sampling: SamplingConfig,
+        regions: dict,
+        reask: int = 0,
     ):
+        """``reask`` > 0: a question none of SimDial's forms parses is asked again up to that many times."""
         torch.set_num_threads(1)
         self.store, self.regions = store, regions
-        self.questioner = Questioner(questioner, sampling)
+        self.questioner = simdial_questioner(questioner, sampling, reask)
         self.teacher = Teacher(teacher, SamplingConfig(**{**sampling.__dict__, "block_ngram": 0}))
 
     def generate_shard(self, stage: str, index: int, images: list[dict], rounds: int, seed: int) -> dict:
@@ -37,9 +38,22 @@ class GenerationWorker:
             return {"dialogs": 0, "seconds": 0.0}
         start = time.perf_counter()
         # the seed depends on the shard alone, so a redone shard is the same silver data
+        before = dict(self.questioner.stats)
         dialogs = generate_dialogs(self.questioner, self.teacher, images, self.regions, rounds, seed + index)
         self.store.write_jsonl(stage, index, dialogs)
-        return {"dialogs": len(dialogs), "seconds": time.perf_counter() - start}
+        asked = {k: v - before[k] for k, v in self.questioner.stats.items()}
+        return {"dialogs": len(dialogs), "seconds": time.perf_counter() - start, **asked}
+
+
+def simdial_questioner(checkpoint: str, sampling: SamplingConfig, reask: int = 0) -> Questioner:
+    """A questioner that re-asks, up to ``reask`` times, questions that are none of SimDial's forms."""
+    from ela.sim.gst.question_forms import question_kind
+    from ela.sim.world.objects import CATEGORIES
+
+    if reask == 0:  # real VisDial, or re-asking off: no form test, no malformed count
+        return Questioner(checkpoint, sampling)
+    categories = tuple(sorted(CATEGORIES))
+    return Questioner(checkpoint, sampling, lambda q: question_kind(q, categories) is not None, reask)
 
 
 GenerationActor = ray.remote(num_cpus=1, max_restarts=0)(GenerationWorker)
@@ -55,11 +69,14 @@ def train_dialog_model(
     out_path: str,
     store: RunStore | None = None,
     silver_stages: list[str] = (),
+    init: str = "",
 ) -> dict:
     """Train ``role`` on gold + the silver dialogs of ``silver_stages`` (read from the store here, so the
-    driver never ships them); returns the learner's metrics."""
+    driver never ships them), from the weights of checkpoint ``init`` if given; returns the learner's
+    metrics."""
     silver = [d for stage in silver_stages for d in store.iter_jsonl(stage)] if silver_stages else []
-    return DialogLearner(cfg, WordTokenizer(vocab)).train(role, gold, regions, out_path, silver=silver)
+    learner = DialogLearner(cfg, WordTokenizer(vocab))
+    return learner.train(role, gold, regions, out_path, silver=silver, init=init)
 
 
 @ray.remote(num_cpus=1)

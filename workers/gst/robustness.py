@@ -19,7 +19,7 @@ import torch
 import yaml
 
 from ela.models.dialog import DialogModel
-from ela.models.gst.data import history_ids, pad, target_ids
+from ela.models.gst.data import answer_context, history_ids, pad, target_ids
 from ela.models.gst.mlm import DialogMLM, random_token_attack
 from ela.models.metrics import ndcg_per_round
 from ela.workers.gst.roles import dense_rounds
@@ -76,8 +76,10 @@ class RobustnessEvaluator:
 
     def _context(self, d: dict, t: int, history: Callable | None) -> list[int]:
         caption, rounds = d["caption"], d["rounds"][:t]
-        ids = history(d, t) if history is not None else history_ids(self.tok, caption, rounds)
-        return [*ids, self.tok.sep_id, *self.tok.encode(d["rounds"][t]["question"])]
+        ids = history(d, t) if history is not None else None
+        return answer_context(
+            self.tok, caption, rounds, d["rounds"][t]["question"], ids, self.model.cfg.max_context
+        )
 
     def ndcg(self, history: Callable | None = None, eps: float = 0.0) -> float:
         """The mean of ``ndcg_rounds``: NDCG over the dense rounds, in 0..1."""

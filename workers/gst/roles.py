@@ -1,5 +1,6 @@
-"""GST's roles as plain classes (§3.3): the dialog learner, the questioner and teacher generators, the
-perplexity filter and the VisDial evaluator. ``workers/gst/actors.py`` wraps them for Ray.
+"""GST's roles as plain classes (§3.3): the questioner and teacher generators, the perplexity filter
+and the VisDial evaluator (the dialog learner is workers/gst/learner.py). ``workers/gst/actors.py``
+wraps them for Ray.
 
 Dialogs are dicts ``{"image_id", "caption", "rounds": [{"question", "answer", "ppl"?, "kept"?}],
 "silver"?}``; ``regions`` maps image id → a ``[R, D]`` float tensor of CLIP image tokens; ``dense``
@@ -9,119 +10,22 @@ a list of them (SimDial annotates every round, VisDial one per dialog).
 
 from __future__ import annotations
 
-import random
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 
 from ela.models.decoding import SamplingConfig, ngrams, sample
-from ela.models.dialog import DialogModel, DialogModelConfig
+from ela.models.dialog import DialogModel, Memory
 from ela.models.gst.data import (
     answer_context,
-    collate,
-    dialog_examples,
     history_ids,
-    length_batches,
     pad,
-    student_loss,
     target_ids,
 )
 from ela.models.metrics import gt_ranks, ndcg_per_round, sparse_metrics
-from ela.models.text import WordTokenizer
-from ela.platform.checks import above, at_least, probability
-
-
-@dataclass
-class DialogTrainConfig:
-    # hidden size (the paper's decoder: 768, 12 layers; tiny for two cores)
-    d_model: int = at_least(1, default=128)
-    n_heads: int = at_least(1, default=4)  # attention heads
-    enc_layers: int = at_least(1, default=2)  # encoder blocks
-    dec_layers: int = at_least(1, default=2)  # decoder blocks
-    epochs: int = at_least(1, default=4)  # passes over gold + silver
-    batch_size: int = at_least(1, default=64)  # examples per step
-    # AdamW learning rate (a tiny model from scratch wants more than §3.4.4's 1e-5)
-    lr: float = above(0, default=2e-3)
-    weight_decay: float = at_least(0, default=0.01)  # AdamW weight decay
-    mcr: bool = True  # multimodal consistency regularization on silver inputs (§3.3)
-    mcr_rate: float = probability(default=0.15)  # fraction of regions zeroed and tokens masked by MCR
-    max_target: int = at_least(1, default=25)  # longest target sequence (§3.4.4)
-    seed: int = at_least(0, default=0)  # initialization and batch order
-    threads: int = at_least(1, default=1)  # torch threads in this process
-    # > 0: batch similar context lengths, sorted in pools of this many batches
-    length_buckets: int = at_least(0, default=0)
-
-
-class DialogLearner:
-    """Trains a teacher, questioner or student from dialogs and writes a self-describing checkpoint."""
-
-    def __init__(self, cfg: DialogTrainConfig, tokenizer: WordTokenizer):
-        self.cfg, self.tok = cfg, tokenizer
-
-    def train(
-        self,
-        role: str,
-        gold: Sequence[dict],
-        regions: dict[int, torch.Tensor],
-        out_path: str,
-        silver: Sequence[dict] = (),
-        progress: Callable[[dict], None] | None = None,
-    ) -> dict:
-        """Train ``role`` (teacher/student: answers; questioner: questions) on gold (+ silver) dialogs.
-
-        Returns the metrics: final loss, examples, steps, and ``history``, one ``{"epoch" (1-based),
-        "loss" (the epoch's mean)}`` per epoch. The checkpoint at ``out_path`` holds the weights, the
-        model config, the vocabulary and the role.
-        """
-        cfg = self.cfg
-        torch.set_num_threads(cfg.threads)
-        torch.manual_seed(cfg.seed)
-        examples = [e for d in gold for e in dialog_examples(self.tok, d, role, cfg.max_target)]
-        examples += [e for d in silver for e in dialog_examples(self.tok, d, role, cfg.max_target)]
-        if not examples:
-            raise ValueError(f"no training examples for role {role!r}: the dialogs are empty")
-        region_dim = next(iter(regions.values())).shape[-1]
-        model = DialogModel(DialogModelConfig(
-            vocab_size=len(self.tok), region_dim=region_dim, d_model=cfg.d_model, n_heads=cfg.n_heads,
-            enc_layers=cfg.enc_layers, dec_layers=cfg.dec_layers, max_target=cfg.max_target))  # fmt: skip
-        opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        steps_per_epoch = max(1, (len(examples) + cfg.batch_size - 1) // cfg.batch_size)
-        total = cfg.epochs * steps_per_epoch
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=total, pct_start=0.1)
-        rng = random.Random(cfg.seed)
-        gen = torch.Generator().manual_seed(cfg.seed)
-        model.train()
-        step, losses, history = 0, [], []
-        lengths = [len(e.context) for e in examples]
-        for epoch in range(cfg.epochs):
-            first = step
-            for rows in length_batches(lengths, cfg.batch_size, rng, max(1, cfg.length_buckets)):
-                batch = collate([examples[i] for i in rows], regions)
-                loss = student_loss(model, batch, self.tok.mask_id, cfg.mcr, cfg.mcr_rate, gen)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"{role}: loss became {loss.item()} at step {step}")
-                opt.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-                opt.step()
-                sched.step()
-                step += 1
-                losses.append(loss.item())
-            history.append({"epoch": epoch + 1, "loss": sum(losses[first:]) / max(1, step - first)})
-            if progress is not None:
-                progress({"role": role, "epoch": epoch + 1, "epochs": cfg.epochs, "loss": losses[-1]})
-        tail = losses[-max(1, steps_per_epoch) :]
-        model.save(out_path, self.tok, role=role, train=asdict(cfg))  # atomic: a killed learner leaves none
-        return {
-            "loss": sum(tail) / len(tail),
-            "first_loss": losses[0],
-            "examples": len(examples),
-            "steps": step,
-            "history": history,
-        }
 
 
 def _stack(regions: dict[int, torch.Tensor], ids: Sequence[int]) -> torch.Tensor:
@@ -130,11 +34,21 @@ def _stack(regions: dict[int, torch.Tensor], ids: Sequence[int]) -> torch.Tensor
 
 class Questioner:
     """``P_Q(q_t | v, d_<t)``: samples the next question of each dialog, never repeating a 4-gram of
-    that dialog's earlier questions."""
+    that dialog's earlier questions. With ``well_formed`` (a test of a question's form, e.g. SimDial's
+    sim/gst/question_forms.py), a question that fails it is asked again, up to ``reask`` times;
+    ``stats`` counts the questions asked, re-asked and still malformed."""
 
-    def __init__(self, checkpoint: str, sampling: SamplingConfig | None = None):
+    def __init__(
+        self,
+        checkpoint: str,
+        sampling: SamplingConfig | None = None,
+        well_formed: Callable[[str], bool] | None = None,
+        reask: int = 0,
+    ):
         self.model, self.tok, _ = DialogModel.from_checkpoint(checkpoint)
         self.sampling = sampling or SamplingConfig()
+        self.well_formed, self.reask = well_formed, reask
+        self.stats = {"asked": 0, "reasked": 0, "malformed": 0}
 
     def ask(self, dialogs: Sequence[dict], regions: dict[int, torch.Tensor], generator=None) -> list[str]:
         context = pad([history_ids(self.tok, d["caption"], d["rounds"]) for d in dialogs], left=True)
@@ -143,6 +57,22 @@ class Questioner:
         banned = [
             set().union(*(ngrams(self.tok.encode(r["question"]), n) for r in d["rounds"])) for d in dialogs
         ]
+        out = self._sample(memory, banned, generator)
+        self.stats["asked"] += len(out)
+        for _ in range(self.reask if self.well_formed is not None else 0):
+            bad = [i for i, q in enumerate(out) if not self.well_formed(q)]
+            if not bad:
+                break
+            self.stats["reasked"] += len(bad)
+            rows = torch.tensor(bad)
+            again = Memory([(k[rows], v[rows]) for k, v in memory.kv], memory.mask[rows])
+            for i, q in zip(bad, self._sample(again, [banned[i] for i in bad], generator), strict=True):
+                out[i] = q
+        if self.well_formed is not None:
+            self.stats["malformed"] += sum(not self.well_formed(q) for q in out)
+        return out
+
+    def _sample(self, memory: Memory, banned: list[set], generator) -> list[str]:
         out = sample(self.model, memory, self.tok.bos_id, self.tok.eos_id, self.sampling, banned, generator)
         return [self.tok.decode(ids) or "?" for ids in out]
 
@@ -156,7 +86,9 @@ class Teacher:
 
     def _context(self, dialogs: Sequence[dict], questions: Sequence[str]) -> torch.Tensor:
         pairs = zip(dialogs, questions, strict=True)
-        return pad([answer_context(self.tok, d["caption"], d["rounds"], q) for d, q in pairs], left=True)
+        n = self.model.cfg.max_context
+        contexts = [answer_context(self.tok, d["caption"], d["rounds"], q, max_len=n) for d, q in pairs]
+        return pad(contexts, left=True)
 
     def answer(self, dialogs, questions, regions, generator=None) -> list[tuple[str, float]]:
         context = self._context(dialogs, questions)
@@ -226,8 +158,9 @@ class VisDialEvaluator:
         scores, where = [], []
         for start in range(0, len(items), self.batch_rounds):
             chunk = items[start : start + self.batch_rounds]
-            context = pad([answer_context(self.tok, d["caption"], d["rounds"][:t], d["rounds"][t]["question"])
-                           for d, t in chunk], left=True)  # fmt: skip
+            n = self.model.cfg.max_context
+            context = pad([answer_context(self.tok, d["caption"], d["rounds"][:t], d["rounds"][t]["question"],
+                                          max_len=n) for d, t in chunk], left=True)  # fmt: skip
             image = _stack(regions, [d["image_id"] for d, _ in chunk])
             options = [target_ids(self.tok, o, self.model.cfg.max_target) for d, t in chunk
                        for o in d["rounds"][t]["options"]]  # fmt: skip

@@ -6,9 +6,11 @@
 # (2,000 + 200) / 2 round-scorings per model instead of max(600, 600): about +40 s per model, +3 min.
 data: {train: 400, val: 200, test: 20, pool: 700, ood: 320, shard_size: 40}
 clip: {pretrained: ela-sim}  # the tiny CLIP pretrained on the sim's pairs (built once, cached)
-dialog: {d_model: 128, n_heads: 4, enc_layers: 2, dec_layers: 2, epochs: 8, batch_size: 64, threads: 2,
-         length_buckets: 50}  # batches of similar history length: 1.5x faster steps
-student_epochs: 2  # passes over gold + silver (silver is 5x gold per iteration and accumulates)
+# at most 20 epochs, stopped 2 epochs after the loss on 10% of the gold dialogs held out last fell
+dialog: {d_model: 128, n_heads: 4, enc_layers: 2, dec_layers: 2, epochs: 20, patience: 2, holdout: 0.1,
+         batch_size: 64, threads: 2, length_buckets: 50}  # batches of similar history length: 1.5x faster steps
+student_epochs: 2  # at most, from the teacher's weights (student_warm_start); silver accumulates
+tau_keep: 0.32  # τ fitted on iteration 1 to keep 32% of the silver answers, the share §3.4.2 kept
 iterations: 3
 gold_fraction: 0.3
 silver_per_gold: 5.0
