@@ -15,7 +15,8 @@ from ela.platform.checks import above, at_least
 
 @dataclass
 class TrainConfig:
-    epochs: int = at_least(1, default=20)  # passes over the training pairs
+    # passes over the training pairs: 22 fill the 12 min that chose the architecture (docs/clip.md)
+    epochs: int = at_least(1, default=22)
     batch_size: int = at_least(2, default=64)  # pairs per step (the M of eq. 5.2)
     lr: float = above(0, default=1e-3)  # peak AdamW learning rate
     weight_decay: float = at_least(
