@@ -63,6 +63,12 @@ CLAIMS = {
                        STUDENT, TEACHER, METRICS["ndcg"]),
     "t3.2/mrr": Claim("t3.2/mrr", "the student beats its teacher on MRR", "Table 3.2: MRR 52.84 vs 52.06",
                       STUDENT, TEACHER, METRICS["mrr"]),
+    "t3.2/iter-ndcg": Claim("t3.2/iter-ndcg", "the last iteration's student beats the teacher on NDCG",
+                            "Table 3.2: NDCG 65.47 (iteration 3) vs 64.50", "last student", TEACHER,
+                            METRICS["ndcg"]),
+    "t3.2/iter-mrr": Claim("t3.2/iter-mrr", "the last iteration's student beats the teacher on MRR",
+                           "Table 3.2: MRR 53.19 (iteration 3) vs 52.06", "last student", TEACHER,
+                           METRICS["mrr"]),
     "t3.3/low-data": Claim("t3.3/low-data", "the student's NDCG gain is larger with less gold data",
                            "Table 3.3: NDCG +11.09 at 1% gold, +2.42 at 30%", "gain, less gold",
                            "gain, more gold", METRICS["ndcg"]),
@@ -174,6 +180,14 @@ def gst_findings(
     evals = {m: [s["eval"][m] for s in seeds] for m in models}
     for metric, key in (("ndcg", "t3.2/ndcg"), ("mrr", "t3.2/mrr")):
         report.add(_two_models(CLAIMS[key], evals, STUDENT, TEACHER, metric, settings))
+    iterations = run["config"]["iterations"]
+    for metric, key in (("ndcg", "t3.2/iter-ndcg"), ("mrr", "t3.2/iter-mrr")):
+        if iterations < 2:
+            report.add(missing(CLAIMS[key], f"iterations={iterations}: no student after a later iteration"))
+        else:
+            last, c = f"student-iter{iterations}", CLAIMS[key]
+            claim = Claim(c.id, c.text, c.reference, last, c.arm_b, c.metric)
+            report.add(_two_models(claim, evals, last, TEACHER, metric, settings))
     report.add(_regime(run, regime, settings))
     for key in ABLATIONS:
         arm = (ablations or {}).get(key, f"the {key} ablation was not run (findings.{key.replace('-', '_')})")

@@ -72,6 +72,10 @@ def test_every_claim_has_a_row_and_absent_arms_say_why():
     assert rows["t3.2/ndcg"].finding.n == DIALOGS * ROUNDS
     assert rows["t3.2/ndcg"].finding.effect == pytest.approx(0.05, abs=0.005)
     assert rows["t3.2/mrr"].mean_a > rows["t3.2/mrr"].mean_b
+    # the last iteration's student against the teacher (Table 3.2, iteration 3)
+    for id in ("t3.2/iter-ndcg", "t3.2/iter-mrr"):
+        assert rows[id].verdict == "reproduced" and rows[id].claim.arm_a == "student-iter2", id
+    assert rows["t3.2/iter-ndcg"].finding.effect == pytest.approx(0.05, abs=0.005)
     fgsm = rows["fig3.3/fgsm"]
     assert fgsm.claim.arm_a == "student-iter2" and fgsm.finding.effect == pytest.approx(-0.2, abs=0.01)
     judge = rows["t3.5/judge"]  # 40 wins, 10 losses: McNemar on the 50 discordant answers
