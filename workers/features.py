@@ -2,7 +2,7 @@
 
 :func:`clip_image_features` turns uint8 images into CLIP features in batches: the global embedding
 and, where asked, the patch tokens. GST's region shards (workers/gst/data.py), PROGrasp's proposal
-features (workers/prograsp/train.py) and ``ela bench clip`` all call it.
+features (workers/prograsp/features.py) and ``ela bench clip`` all call it.
 
 The pool (:func:`extract_features`) runs FeatureActors over image shards on the supervised fleet
 (workers/fleet.py: ``ray.wait`` backpressure, a dead actor's shards resubmitted on a fresh one). An

@@ -3,7 +3,7 @@ overrides, and the checks no type can make."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from ela.models.clip.model import ClipConfig
@@ -13,8 +13,9 @@ from ela.platform.checks import at_least, non_empty, probability
 from ela.platform.config import ConfigError
 from ela.sim.prograsp.grasping import GraspConfig
 from ela.workers.prograsp.evaluator import EvalConfig
+from ela.workers.prograsp.features import ProposalConfig
 from ela.workers.prograsp.online_actors import OnlineEvalConfig
-from ela.workers.prograsp.train import ModuleTrainConfig, ProposalConfig
+from ela.workers.prograsp.train import ModuleTrainConfig
 
 EVAL_SPLITS = ("val", "test-seen", "test-unseen", "test-cluttered")  # the splits Table 4.1 reports
 SIZE_KEYS = {"val": "val", "test-seen": "test_seen", "test-unseen": "test_unseen",
@@ -22,16 +23,21 @@ SIZE_KEYS = {"val": "val", "test-seen": "test_seen", "test-unseen": "test_unseen
 
 
 # each module's own switches in ModuleTrainConfig, logged on its MLflow run beside the shared ones
-MODULE_KEYS = {"vg": ("vg_epochs", "vg_hidden", "vg_match"),
-               "qgen": ("dialog_epochs", "qgen_questions", "d_model"),
-               "aint": ("dialog_epochs", "counterfactual", "aint_match", "d_model")}  # fmt: skip
+MODULE_KEYS = {"vg": ("vg_epochs", "vg_rounds", "vg_hidden", "vg_match", "practice"),
+               "qgen": ("dialog_epochs", "qgen_questions", "d_model", "practice"),
+               "aint": ("dialog_epochs", "aint_discriminative", "aint_epochs", "aint_holdout",
+                        "counterfactual", "aint_match", "d_model", "practice")}  # fmt: skip
 
 
 def module_params(module: str, cfg: ModuleTrainConfig) -> dict[str, Any]:
     """The MLflow params of ``module``'s training run (vg, qgen, aint): its name, its epochs and switches
     (:data:`MODULE_KEYS`), and the optimizer's settings and seed, which the modules share."""
     own = {key: getattr(cfg, key) for key in MODULE_KEYS[module]}
+    practice = own.pop("practice")
+    own.update({f"practice_{k}": v for k, v in asdict(practice).items()})
     epochs = own.pop("vg_epochs" if module == "vg" else "dialog_epochs")
+    if module == "aint" and cfg.aint_discriminative:
+        epochs = own.pop("aint_epochs")
     return {"module": module, "epochs": epochs, **own, "batch_size": cfg.batch_size, "lr": cfg.lr,
             "weight_decay": cfg.weight_decay, "seed": cfg.seed}  # fmt: skip
 

@@ -44,11 +44,12 @@ from ela.orchestration.prograsp.report import (
 )
 from ela.platform.imdial import read_split
 from ela.workers.prograsp.evaluator import PrograspEvalActor, check_split_task, split_files
+from ela.workers.prograsp.features import encode_split_task
 from ela.workers.prograsp.online import METHODS as ONLINE_METHODS
 from ela.workers.prograsp.online import OnlineConfig, summarize
 from ela.workers.prograsp.online_actors import STAGE as ONLINE_STAGE
 from ela.workers.prograsp.online_actors import PrograspOnlineActor
-from ela.workers.prograsp.train import MODULES, encode_split_task, train_module_task
+from ela.workers.prograsp.train import MODULES, train_module_task
 
 
 @ray.remote(num_cpus=1, max_retries=1, max_calls=1)  # a fresh process: MuJoCo's EGL context goes with it

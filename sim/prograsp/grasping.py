@@ -6,7 +6,7 @@ rest). The off-plane points also give the object's top height and its long axis 
 which set how deep the fingers go and how the wrist turns. The motion is a top grasp:
 
     pre-grasp above the object (gripper open, pointing down, fingers across the object's short side)
-    -> descend -> close -> lift -> hold still for a moment -> judge.
+    -> descend -> close (slowly, squeezing past closed: Arm.close) -> lift -> hold still -> judge.
 
 Success: an object is lifted (its lowest point ``min_lift`` m above the table) and held (both finger
 pads touch it after the hold); with ``target_id`` given, that object must be the target. A wrong box
@@ -18,6 +18,8 @@ Frames: world x away from the viewer, y left, z up, the table top at z = 0 (sim/
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,7 +34,6 @@ from ela.sim.prograsp.grasp_target import (
     depth_points,
     points_in_box,
     ransac_plane,
-    target_from_box,
 )
 from ela.sim.tasks.base import PALM_RISE, held, object_bottom
 from ela.sim.world.arm import Arm, EECommand
@@ -55,11 +56,18 @@ class GraspConfig:
     top_quantile: float = fraction(default=0.98)
     # m, the palm stays this far above the object's top at closing
     palm_clearance: float = at_least(0, default=0.006)
-    min_grasp_z: float = (
-        0.02  # m, the TCP never goes lower (the arm's workspace floor; fingertips 1.5 cm below)
-    )
-    # m, grid of the seen-from-above grouping that keeps the box's main object
-    cluster_cell: float = above(0, default=0.006)
+    # m, the TCP never goes lower (world z; the fingertips are 1.5 cm below it: 1 mm above the table,
+    # so that the pads close below the middle of a lying pen and on most of a phone's 6-10 mm edge).
+    # The grasp lowers the arm's workspace floor (ArmConfig.workspace_lo, 0.02) to it while it runs.
+    min_grasp_z: float = 0.016
+    # m, grid of the seen-from-above grouping that keeps the box's main object (at 128 px neighbouring
+    # points on the table lie about a cell apart: a finer grid cuts a pen into pieces)
+    cluster_cell: float = above(0, default=0.01)
+    # m, points this high above the table plane are the object's (the plane is RANSAC's, with
+    # target.plane_threshold as its inlier band); the lower half of a lying 8 mm pen lies below 5 mm
+    min_height: float = above(0, default=0.002)
+    squeeze: float = at_least(0, default=0.03)  # m, the fingers aim this far past closed (Arm.close)
+    close_speed: float = above(0, default=0.1)  # m/s of finger travel while closing (Arm.close)
     align_wrist: bool = True  # turn the wrist so the fingers close across the object's short side
     target: GraspTargetConfig = field(
         default_factory=GraspTargetConfig
@@ -99,14 +107,16 @@ def plan_grasp(
     no object points."""
     cfg = config or GraspConfig()
     points = depth_points(depth, K, pose)
-    target = target_from_box(points, box, config=cfg.target)
-    rest = above_table(points_in_box(points, box), cfg.target)
+    rest = above_table(points_in_box(points, box), cfg.target, cfg.min_height)
     rest = largest_cluster(rest, cfg.cluster_cell)  # a neighbour's corner in the box is not the object
     if rest.shape[0] < cfg.target.min_object_points:
         raise ValueError(
             f"box {np.asarray(box).tolist()}: {rest.shape[0]} object points above the table, "
             f"need {cfg.target.min_object_points}"
         )
+    # grasp_target.py's target (the mean of the points off the table plane) with the table plane found
+    # as above: its single RANSAC takes the top of an object that fills a small box (a dice) for the plane
+    target = rest.mean(axis=0)
     top = float(np.quantile(rest[:, 2], cfg.top_quantile))
     upper = rest[rest[:, 2] >= top - cfg.top_band]
     wrist = _wrist_for(rest[:, :2]) if cfg.align_wrist else 0.0
@@ -115,12 +125,14 @@ def plan_grasp(
     return GraspPlan(target, centre, top, float(grasp_z), wrist)
 
 
-def above_table(points: np.ndarray, config: GraspTargetConfig) -> np.ndarray:
-    """The points ``[K, 3]`` (m, world) above the table plane found by RANSAC. A flat object that fills
-    most of the box wins RANSAC with its top; when many points lie below the plane found, the plane
-    is fitted again to those below, until the lowest plane (the table) is found (3 tries). When RANSAC
-    finds no level plane, the table is the known table top (z = TABLE_TOP_Z)."""
+def above_table(points: np.ndarray, config: GraspTargetConfig, min_height: float | None = None) -> np.ndarray:
+    """The points ``[K, 3]`` (m, world) more than ``min_height`` m (default: the plane threshold) above
+    the table plane found by RANSAC. A flat object that fills most of the box wins RANSAC with its top;
+    when many points lie more than the threshold below the plane found (a phone's top is 9 mm above
+    the table), the plane is fitted again to those below, until the lowest plane (the table) is found
+    (3 tries). When RANSAC finds no level plane, the table is the known table top (z = TABLE_TOP_Z)."""
     thr, below = config.plane_threshold, points
+    cut = thr if min_height is None else min_height
     for _ in range(3):
         if below.shape[0] < 3:
             break
@@ -129,11 +141,11 @@ def above_table(points: np.ndarray, config: GraspTargetConfig) -> np.ndarray:
             break
         up = normal if normal[2] >= 0 else -normal
         height = points @ up + (d if normal[2] >= 0 else -d)  # m above the plane
-        lower = points[height < -2 * thr]
+        lower = points[height < -thr]
         if lower.shape[0] < config.min_object_points:
-            return points[height > thr]
+            return points[height > cut]
         below = lower
-    return points[points[:, 2] > TABLE_TOP_Z + thr]  # no clear plane: the table top's known height
+    return points[points[:, 2] > TABLE_TOP_Z + cut]  # no clear plane: the table top's known height
 
 
 def largest_cluster(points: np.ndarray, cell: float = 0.006) -> np.ndarray:
@@ -228,7 +240,8 @@ def grasp_box(
         plan = plan_grasp(depth, box, scene.intrinsics(camera), scene.camera_pose(camera), cfg)
     except ValueError as e:
         return GraspResult(False, None, None, [f"no grasp target: {e}"])
-    reasons = _execute(scene, arm, plan, cfg)
+    with _floor_at(arm, cfg.min_grasp_z):
+        reasons = _execute(scene, arm, plan, cfg)
     lifted = lifted_objects(scene, arm.prefix, cfg.min_lift)
     lifted_id = None
     if lifted:  # more than one held is unusual; report the highest
@@ -242,6 +255,20 @@ def grasp_box(
     return GraspResult(success, lifted_id, plan.target_xyz.tolist(), reasons, grasp_xyz, plan.wrist_deg)
 
 
+@contextlib.contextmanager
+def _floor_at(arm: Arm, z: float):
+    """Let the TCP go down to world height ``z`` m while the block runs (the arm's workspace floor is
+    restored after it, whatever happens)."""
+    saved = arm.cfg
+    lo = list(saved.workspace_lo)
+    lo[2] = min(lo[2], z - float(arm.mount_pose()[0][2]))  # the workspace box is in the mount's frame
+    arm.cfg = dataclasses.replace(saved, workspace_lo=tuple(lo))
+    try:
+        yield
+    finally:
+        arm.cfg = saved
+
+
 def _execute(scene, arm: Arm, plan: GraspPlan, cfg: GraspConfig) -> list[str]:
     """Open, pre-grasp (turning the wrist), descend, close, lift, hold; clamp reasons of the moves."""
     x, y = plan.centre_xy
@@ -251,7 +278,7 @@ def _execute(scene, arm: Arm, plan: GraspPlan, cfg: GraspConfig) -> list[str]:
         wrist = float((_finger_axis_deg(arm) - want + 90.0) % 180.0 - 90.0)
     reasons = _move_to(arm, np.array([x, y, plan.top_z + cfg.approach_height]), gripper=1.0, wrist=wrist)
     reasons += _move_to(arm, np.array([x, y, plan.grasp_z]))
-    reasons += arm.apply(EECommand(gripper=0.0)).reasons
+    arm.close(cfg.squeeze, cfg.close_speed)
     reasons += _move_to(arm, np.array([x, y, plan.grasp_z + cfg.lift_height]))
     for _ in range(cfg.hold_steps):
         mujoco.mj_step(scene.model, scene.data)

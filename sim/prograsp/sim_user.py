@@ -213,9 +213,12 @@ def _at_position(objs: list[dict], position: str, rels: set) -> list[dict]:
     return found if len(found) == 1 else []
 
 
-def describe(obj: dict, graph: dict, rng: random.Random) -> str | None:
+def describe(obj: dict, graph: dict, rng: random.Random, perceivable: float = 0.0) -> str | None:
     """A phrase ("red can", "bottle on the left", "one on the right") that the user resolves to
-    ``obj`` and only to it, chosen by ``rng`` among those that do; None when none does."""
+    ``obj`` and only to it, chosen by ``rng`` among those that do; None when none does. With chance
+    ``perceivable`` (0..1) the choice is among the phrases that say a colour or a position, where one
+    picks ``obj`` out: what a robot whose backbone tells colours and places apart better than 58
+    categories can check in the image."""
     name = label(obj["category"])
     color = (
         ""
@@ -237,8 +240,17 @@ def describe(obj: dict, graph: dict, rng: random.Random) -> str | None:
     unique = [d for d in options if _picks_out(d, obj, graph)]
     if not unique:
         return None
+    if perceivable and rng.random() < perceivable:
+        seen = [d for d in unique if _perceivable(d)]
+        unique = seen or unique
     short = [d for d in unique if " " not in d]  # prefer the plain noun a little when it suffices
     return rng.choice(short if short and rng.random() < 0.3 else unique)
+
+
+def _perceivable(desc: str) -> bool:
+    """Whether a description says a colour or a position word (and no landmark)."""
+    mention = parse_mention(desc)
+    return bool(mention.colors or mention.position) and mention.landmark is None
 
 
 def _by_noun(obj: dict, graph: dict) -> list[dict]:
@@ -372,18 +384,28 @@ _ASK = ["Do you want the {d}?", "How about the {d}?", "Should I get the {d}?", "
 class SimQuestioner:
     """The simulated human questioner of IM-Dial-sim: asks about one candidate region at a time with a
     description that picks out that object in ``graph``; ``verb`` ("drink from") adds intention-specific
-    questions ("Do you want to drink from the red can?")."""
+    questions ("Do you want to drink from the red can?"). ``perceivable`` is :func:`describe`'s;
+    with chance ``vague`` (0..1) a question names its object by the bare noun even where that does not
+    pick it out, or (half of those) by a category the scene does not hold, as a learned questioner
+    does (the user then asks back)."""
 
-    def __init__(self, graph: dict, rng: random.Random, verb: str | None = None):
+    def __init__(self, graph: dict, rng: random.Random, verb: str | None = None,
+                 perceivable: float = 0.0, vague: float = 0.0):  # fmt: skip
         self.graph, self.rng, self.verb = graph, rng, verb
+        self.perceivable, self.vague = perceivable, vague
         self.by_id = {o["id"]: o for o in graph["objects"]}
 
     def ask(self, remaining: list[int]) -> tuple[str, int]:
         """(question, id of the object asked about) for one of the ``remaining`` candidate ids."""
         order = list(remaining)
         self.rng.shuffle(order)
+        if self.vague and self.rng.random() < self.vague:  # the bare noun, or one the scene lacks
+            present = {o["category"] for o in self.graph["objects"]}
+            if self.rng.random() < 0.5:
+                return self._question(label(self.rng.choice(sorted(set(CATEGORIES) - present)))), order[0]
+            return self._question(label(self.by_id[order[0]]["category"])), order[0]
         for obj_id in order:
-            desc = describe(self.by_id[obj_id], self.graph, self.rng)
+            desc = describe(self.by_id[obj_id], self.graph, self.rng, self.perceivable)
             if desc is not None:
                 return self._question(desc), obj_id
         obj_id = order[0]  # nothing picks it out: ask with the bare noun, the user will ask back

@@ -34,7 +34,7 @@ import pinocchio as pin
 ARM_XML = Path(__file__).parent / "assets" / "arm.xml"
 ARM_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
 FINGER_JOINTS = ("finger_left", "finger_right")
-FINGER_OPEN = 0.05  # m, travel of each finger when open (ctrlrange of the gripper actuator)
+FINGER_OPEN = 0.05  # m, travel of each finger when open (top of the gripper actuator's ctrlrange)
 TCP_SITE = "tcp"
 BASE_BODY = "base"
 HOME_ROT = np.diag([1.0, -1.0, -1.0])  # tool pointing down, fingers opening along world y
@@ -352,6 +352,29 @@ class Arm:
             reasons=reasons,
             steps=steps,
         )
+
+    def close(self, squeeze: float = 0.0, speed: float = 0.1) -> int:
+        """Close the gripper gently and firmly: ramp the fingers' target at ``speed`` m/s of finger travel
+        to ``squeeze`` m past closed (clipped to the actuator's ctrlrange), the arm's joint targets held,
+        then step until settled. Returns the physics steps taken.
+
+        ``EECommand(gripper=0)`` steps the target from open to closed: the fingers swing in at about
+        1.5 m/s and a pad sinks, within a few 2 ms steps, deeper into a thin object (a phone's 6-10 mm
+        edge) than the object is high; the contact then presses the object down instead of squeezing it.
+        The actuator's force is kp (travel - target): aimed at closed (0), a 1 cm pen is squeezed with
+        about 1 N and a bottle's 2.8 cm neck with 3.6 N (the bottle weighs 3.9 N); ``squeeze`` adds
+        kp * squeeze (9 N at 0.03 m) whatever the width. With nothing between them the fingers stop at
+        their joint limit (closed)."""
+        if not speed > 0 or not squeeze >= 0:
+            raise ValueError(f"close: expected speed > 0 m/s and squeeze >= 0 m, got {speed!r}, {squeeze!r}")
+        m, d = self.model, self.data
+        end = max(-float(squeeze), float(m.actuator_ctrlrange[self._grip_act, 0]))
+        start = float(d.ctrl[self._grip_act])
+        n = max(1, int(math.ceil(abs(start - end) / speed / m.opt.timestep)))
+        for i in range(1, n + 1):
+            d.ctrl[self._grip_act] = start + (end - start) * i / n
+            mujoco.mj_step(m, d)
+        return n + self._execute(d.ctrl[self._act].copy(), end / FINGER_OPEN)
 
     def _reference(self, mpos: np.ndarray, mrot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pose a command is relative to (mount frame): the last target while the arm sits

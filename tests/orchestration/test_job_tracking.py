@@ -231,14 +231,14 @@ def test_prograsp_module_runs_carry_their_params_curves_and_checkpoints(no_ray: 
     def remote(module, cfg, split, features, clip, out_path) -> dict:
         Path(out_path).parent.mkdir(parents=True, exist_ok=True)
         Path(out_path).write_bytes(b"m")
-        epochs = cfg.vg_epochs if module == "vg" else cfg.dialog_epochs
+        epochs = {"vg": cfg.vg_epochs, "qgen": cfg.dialog_epochs, "aint": cfg.aint_epochs}[module]
         history = [{"epoch": e, "loss": 1.0 / e} for e in range(1, epochs + 1)]
         return {"examples": 8, "final_loss": 1.0 / epochs, "history": history, "vocab": 9, "seconds": 0.1}
 
     task = types.SimpleNamespace(options=lambda **kw: types.SimpleNamespace(remote=remote))
     monkeypatch.setattr(stages, "train_module_task", task)
     monkeypatch.setattr(stages, "ray", types.SimpleNamespace(get=lambda value: value))
-    cfg = parse(["telemetry=false", "train.vg_epochs=3", "train.dialog_epochs=2"])
+    cfg = parse(["telemetry=false", "train.vg_epochs=3", "train.dialog_epochs=2", "train.aint_epochs=4"])
     with stages.PrograspJob(cfg) as job:
         job.state["data"] = {"train": "imdial/train.json"}
         job.stage("train", lambda: job.train("clip.pt", 0), {"seed": cfg.seed})
@@ -249,9 +249,15 @@ def test_prograsp_module_runs_carry_their_params_curves_and_checkpoints(no_ray: 
     assert (vg["module"], vg["epochs"], vg["vg_match"]) == ("vg", "3", "True")
     assert (aint["module"], aint["epochs"], aint["counterfactual"]) == (
         "aint",
-        "2",
+        "4",  # the discriminative A-int's own epochs
         str(cfg.train.counterfactual),
     )
+    assert (aint["aint_discriminative"], aint["practice_dialogs"], vg["practice_dialogs"]) == (
+        "True",
+        "6",
+        "6",
+    )
+    assert modules["qgen"].data.params["epochs"] == "2"
     assert _losses(modules["vg"].info.run_id) == [(1, 1.0), (2, 0.5), (3, 1 / 3)]
     for module, run in modules.items():
         assert _artifacts(run.info.run_id) == [f"checkpoints/{module}.pt"]

@@ -48,6 +48,24 @@ def test_ground_truth_boxes_lift_their_objects():
     assert rate >= 0.8
 
 
+# thin, lying and heavy objects that a sudden, light closing dropped: a phone's 6-11 mm edge, a lying
+# pen, a 0.4 kg bottle (Arm.close squeezes slowly past closed; the fingertips go down to 1 mm above the table)
+THIN_OR_HEAVY = [("phone", "medium"), ("phone", "small"), ("pen", "medium"), ("bottle", "medium")]
+
+
+def test_thin_lying_and_heavy_objects_are_lifted_by_their_boxes():
+    failed = []
+    for seed, (category, size) in enumerate(THIN_OR_HEAVY, start=40):
+        scene, arm = _scene(seed, category, size)
+        box = scene.graph()["objects"][0]["box"]
+        r = grasp_box(scene, arm, box, target_id=0)
+        if not r.success:
+            failed.append((category, size, r.reasons))
+        assert arm.cfg.workspace_lo == Arm(scene.model, scene.data).cfg.workspace_lo  # the floor is restored
+        scene.close()
+    assert len(failed) <= 1, failed
+
+
 def test_box_on_empty_table_lifts_nothing():
     scene, arm = _scene(100, "can", "medium")
     graph = scene.graph()

@@ -24,6 +24,7 @@ from ela.platform.store import RunStore
 from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes
 from ela.sim.prograsp.sim_user import answer_kind, describe, label, parse_mention, resolve
 from ela.workers.prograsp.evaluator import EvalConfig
+from ela.workers.prograsp.features import ProposalConfig, encode_split
 from ela.workers.prograsp.online import (
     OnlineConfig,
     box_iou,
@@ -35,7 +36,7 @@ from ela.workers.prograsp.online import (
     summarize,
 )
 from ela.workers.prograsp.online_actors import STAGE, PrograspOnlineEvaluator
-from ela.workers.prograsp.train import ModuleTrainConfig, ProposalConfig, encode_split, train_module
+from ela.workers.prograsp.train import ModuleTrainConfig, train_module
 
 N_RECORDS = 5
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,28 +12,33 @@ import torch
 from ela.models.clip.model import ClipConfig, create_clip, encode_images, save_checkpoint
 from ela.models.dialog import DialogModel
 from ela.models.metrics import iou
+from ela.models.prograsp.interpret import AnswerScorer, RoundGrounding
 from ela.models.prograsp.modules import GroundingScorer, crop_boxes, pool_patches
 from ela.models.text import WordTokenizer
 from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.prograsp.imdial_sim import generate_imdial_sim, read_scenes
+from ela.sim.prograsp.practice import PracticeConfig
 from ela.sim.prograsp.sim_user import SimUser, answer_kind
 from ela.workers.prograsp.evaluator import EvalConfig, PrograspEvaluator, PrograspModules, grounding_check
-from ela.workers.prograsp.train import (
-    ModuleTrainConfig,
+from ela.workers.prograsp.features import (
     ProposalConfig,
-    counterfactual_rounds,
-    dialog_examples,
-    dialog_texts,
     encode_split,
     load_features,
     match_box,
     proposal_features,
+)
+from ela.workers.prograsp.train import (
+    ModuleTrainConfig,
+    counterfactual_rounds,
+    dialog_examples,
+    dialog_texts,
     simulated_questions,
     train_module,
 )
 
-TINY = ModuleTrainConfig(vg_epochs=3, dialog_epochs=2, d_model=32, n_heads=2, enc_layers=1, dec_layers=1)
+TINY = ModuleTrainConfig(vg_epochs=3, dialog_epochs=2, aint_epochs=2, d_model=32, n_heads=2, enc_layers=1,
+                         dec_layers=1, practice=PracticeConfig(dialogs=2))  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +53,15 @@ def data(tmp_path_factory) -> dict:
     feats = {s: root / f"{s}.pt" for s in paths}
     stats = {s: encode_split(paths[s], clip, feats[s]) for s in paths}
     ckpts, metrics = {}, {}
-    for module in ("vg", "qgen", "aint"):
+    # aint_gen: the paper's answer likelihood; vg: the VG that reads each round, vg_bag: the default
+    variants = {
+        "aint_gen": replace(TINY, aint_discriminative=False),
+        "vg": replace(TINY, vg_rounds=True),
+    }
+    for module in ("vg", "qgen", "aint", "aint_gen", "vg_bag"):
         ckpts[module] = str(root / f"{module}.pt")
-        metrics[module] = train_module(
-            module, TINY, str(paths["train"]), str(feats["train"]), clip, ckpts[module]
-        )
+        metrics[module] = train_module(module.split("_")[0], variants.get(module, TINY), str(paths["train"]),
+                                       str(feats["train"]), clip, ckpts[module])  # fmt: skip
     return {"root": root, "paths": paths, "clip": clip, "feats": feats, "stats": stats, "ckpts": ckpts,
             "metrics": metrics}  # fmt: skip
 
@@ -150,19 +160,29 @@ def test_simulated_questions_ask_about_every_proposal_so_its_user_understands(da
 
 
 def test_trained_checkpoints_rebuild_their_modules(data) -> None:
-    for module in ("vg", "qgen", "aint"):
+    epochs_of = {"vg": TINY.vg_epochs, "qgen": TINY.dialog_epochs, "aint": TINY.aint_epochs,
+                 "aint_gen": TINY.dialog_epochs, "vg_bag": TINY.vg_epochs}  # fmt: skip
+    for module in epochs_of:
         m = data["metrics"][module]
         assert m["examples"] > 0 and np.isfinite(m["final_loss"]) and m["vocab"] > 6
-        epochs = TINY.vg_epochs if module == "vg" else TINY.dialog_epochs  # one mean loss per epoch
+        epochs = epochs_of[module]  # one mean loss per epoch
         assert [row["epoch"] for row in m["history"]] == list(range(1, epochs + 1))
         assert all(np.isfinite(row["loss"]) for row in m["history"])
-    vg, tok, _ = GroundingScorer.from_checkpoint(data["ckpts"]["vg"])
-    assert vg.cfg.feature_dim == 128 and len(tok) == data["metrics"]["vg"]["vocab"]
+    vg, tok, _ = GroundingScorer.from_checkpoint(data["ckpts"]["vg_bag"])
+    assert vg.cfg.feature_dim == 128 and len(tok) == data["metrics"]["vg_bag"]["vocab"]
     assert vg.cfg.utterance_match  # VG reads each utterance's CLIP match to the proposals
+    vg, tok, ckpt = RoundGrounding.from_checkpoint(data["ckpts"]["vg"])
+    assert vg.cfg.feature_dim == 128 and ckpt["role"] == "vg" and ckpt["objective"] == "rounds"
+    assert data["metrics"]["vg"]["heldout_examples"] > 0 and 0 <= data["metrics"]["vg"]["heldout_acc"] <= 1
     qgen, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["qgen"])
     assert ckpt["role"] == "qgen" and qgen.cfg.region_dim == 128 and not ckpt["match"]
-    _, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["aint"])
+    _, _, ckpt = DialogModel.from_checkpoint(data["ckpts"]["aint_gen"])
     assert ckpt["role"] == "aint" and ckpt["match"]  # A-int reads the question-to-proposal match token
+    _, _, ckpt = AnswerScorer.from_checkpoint(data["ckpts"]["aint"])
+    assert ckpt["role"] == "aint" and ckpt["objective"] == "discriminative"
+    m = data["metrics"]["aint"]  # held-out scenes choose the epoch; accuracy and chance are reported
+    assert m["heldout_examples"] > 0 and 0 <= m["heldout_acc"] <= 1 and 0 < m["heldout_chance"] < 1
+    assert 1 <= m["best_epoch"] <= TINY.aint_epochs and all("val_loss" in row for row in m["history"])
     assert data["metrics"]["qgen"]["examples"] > sum(
         len(r.rounds) for r in read_split(data["paths"]["train"])[1]
     )
@@ -220,6 +240,9 @@ def test_the_offline_check_scores_each_gold_round_beside_chance(data) -> None:
     feats = load_features(data["feats"]["val"])
     out = grounding_check(modules, records, feats)
     assert out["ids"] == [f"{r.id}#{n}" for r in records for n in range(1, len(r.rounds) + 1)]
+    paper = PrograspModules(data["clip"], c["vg_bag"], c["qgen"], c["aint_gen"], EvalConfig())
+    generative = grounding_check(paper, records, feats)  # the paper's A-int and the bag-of-words VG
+    assert generative["ids"] == out["ids"] and generative["aint"]["chance"] == out["aint"]["chance"]
     for module in ("vg", "aint"):
         assert len(out[module]["hit"]) == len(out[module]["chance"]) == len(out["ids"]) > 0
         assert set(out[module]["hit"]) <= {0, 1}
@@ -235,3 +258,18 @@ def test_the_offline_check_scores_each_gold_round_beside_chance(data) -> None:
     history = [first.instruction, first.rounds[0].question, first.rounds[0].answer]
     top = int(np.argmax(modules.vg_log_probs(feats[first.id], history)))
     assert out["vg"]["hit"][0] == int(top == match_box(feats[first.id], first.target))
+
+
+def test_aint_examples_answer_each_question_for_every_proposal_as_the_target(data) -> None:
+    from ela.workers.prograsp.interpret import answer_examples
+
+    _, records = read_split(data["paths"]["train"])
+    feats = load_features(data["feats"]["train"])
+    scenes = read_scenes(data["paths"]["train"])
+    out = answer_examples(records, feats, scenes, seed=0)
+    questions = {(r.id, qa.question) for r in records for qa in r.rounds}
+    assert len(out) == sum(feats[rid]["boxes"].shape[0] for rid, _ in questions)
+    for rid, question, answer, k in out:  # the answer of the user who wants proposal k, distractors too
+        obj = int(feats[rid]["object_ids"][k])
+        truth = SimUser(obj, scenes[rid]["graph"], 0).is_about_target(question)
+        assert answer_kind(answer) == {True: "yes", False: "no", None: "which"}[truth]

@@ -26,9 +26,11 @@ import numpy as np
 import ray
 import torch
 
+from ela.models.checkpoint import load_checkpoint
 from ela.models.clip.model import encode_texts, load_clip
 from ela.models.decoding import SamplingConfig, ngrams, sample
 from ela.models.dialog import DialogModel
+from ela.models.prograsp.interpret import AnswerScorer, RoundGrounding
 from ela.models.prograsp.modules import (
     GroundingScorer,
     answer_log_likelihood,
@@ -45,13 +47,14 @@ from ela.platform.imdial import read_split
 from ela.platform.store import RunStore
 from ela.sim.prograsp.imdial_sim import read_scenes
 from ela.sim.prograsp.sim_user import SimUser
-from ela.workers.prograsp.train import (
+from ela.workers.prograsp.features import (
     colour_of,
     load_features,
     match_box,
     proposal_tokens,
     question_match,
 )
+from ela.workers.prograsp.interpret import AnswerReader
 
 
 @dataclass
@@ -74,16 +77,26 @@ class PrograspModules:
     def __init__(self, clip_path: str, vg_path: str, qgen_path: str, aint_path: str, cfg: EvalConfig):
         self.cfg = cfg
         self.clip, _, self.clip_tok, _ = load_clip(clip_path)
-        self.vg, self.vg_tok, _ = GroundingScorer.from_checkpoint(vg_path)
+        self._text: dict[str, np.ndarray] = {}  # utterance -> CLIP text embedding, shared by the modules
+        vg_kind = load_checkpoint(vg_path).kind
+        vg_cls = RoundGrounding if vg_kind == RoundGrounding.kind else GroundingScorer
+        self.vg, self.vg_tok, _ = vg_cls.from_checkpoint(vg_path)
+        self.vg_reader = AnswerReader(self.vg_tok, self._text) if vg_cls is RoundGrounding else None
         self.qgen, self.q_tok, _ = DialogModel.from_checkpoint(qgen_path)
-        self.aint, self.a_tok, aint_ckpt = DialogModel.from_checkpoint(aint_path)
+        self.reader = None  # the discriminative A-int's inputs (models/prograsp/interpret.py)
+        if load_checkpoint(aint_path).kind == AnswerScorer.kind:
+            self.aint, self.a_tok, aint_ckpt = AnswerScorer.from_checkpoint(aint_path)
+            self.reader = AnswerReader(self.a_tok, self._text)
+        else:  # the paper's A-int: the likelihood of the answer's text
+            self.aint, self.a_tok, aint_ckpt = DialogModel.from_checkpoint(aint_path)
         self.aint_match = bool(aint_ckpt.get("match", False))  # A-int trained with the match token
-        self._text: dict[str, np.ndarray] = {}
 
     @torch.no_grad()
     def vg_log_probs(self, feat: dict, dialog: list[str]) -> np.ndarray:
         """``[N]`` log P_V(r | I, D) over every proposal of the image."""
         texts = np.stack(self.text_embeddings(dialog))
+        if self.vg_reader is not None:
+            return self.vg_reader.dialog_log_probs(self.vg, feat, dialog)
         text = torch.from_numpy(texts.mean(axis=0))[None]
         words, turns = turn_ids(self.vg_tok, dialog)
         region = (feat["crops"][None], feat["geometry"][None], colour_of(feat)[None])
@@ -141,6 +154,10 @@ class PrograspModules:
         index = {tuple(float(v) for v in b): i for i, b in enumerate(feat["boxes"].tolist())}
 
         def aint(question, answer, regions):
+            if self.reader is not None:
+                self.text_embeddings([question, answer])  # the reader reads them from the shared cache
+                logp = self.reader.log_probs(self.aint, feat, question, answer)
+                return logp[[index[tuple(r)] for r in regions]]
             match = question_match(feat, self.text_embeddings([question])[0]) if self.aint_match else None
             tokens = torch.stack([proposal_tokens(feat, index[tuple(r)], match) for r in regions])
             context = torch.tensor(dialog_ids(self.a_tok, [question]))

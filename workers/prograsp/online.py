@@ -261,10 +261,10 @@ def _checkpoint_factory(folder: Path) -> ModuleFactory:
 
 def module_factory(modules, features=None, seed: int = 0) -> ModuleFactory:
     """A :data:`ModuleFactory` over loaded :class:`~ela.workers.prograsp.evaluator.PrograspModules`:
-    each image's proposals are encoded by ``workers/prograsp/train.proposal_features`` (the features
+    each image's proposals are encoded by ``workers/prograsp/features.proposal_features`` (the features
     the modules trained on, ``features`` a ProposalConfig or None for the defaults); ``seed`` seeds
     Q-gen's sampling."""
-    from ela.workers.prograsp.train import proposal_features
+    from ela.workers.prograsp.features import proposal_features
 
     def factory(image: np.ndarray, boxes: list[Box]):
         return bind_modules(modules, proposal_features(modules.clip, image, boxes, features), seed)

@@ -23,6 +23,7 @@ from ela.platform.store import RunStore
 from ela.sim.prograsp.grasping import GraspConfig
 from ela.sim.prograsp.imdial_sim import read_scenes
 from ela.workers.prograsp.evaluator import EvalConfig, PrograspModules
+from ela.workers.prograsp.features import ProposalConfig, proposal_features, proposals_of
 from ela.workers.prograsp.online import (
     METHODS,
     OnlineConfig,
@@ -31,7 +32,6 @@ from ela.workers.prograsp.online import (
     non_ambiguous_entry,
     run_online_episode,
 )
-from ela.workers.prograsp.train import ProposalConfig, proposal_features, proposals_of
 
 STAGE = "online/episodes"  # the run store's shards of episode rows
 

@@ -1,51 +1,41 @@
-"""Training PROGrasp's VG, Q-gen and A-int on IM-Dial(-sim) (§4.3, eqs. 4.2-4.4), and the CLIP
-features they read.
+"""Training PROGrasp's VG, Q-gen and A-int on IM-Dial(-sim) (§4.3, eqs. 4.2-4.4) from the proposal
+features of workers/prograsp/features.py.
 
-:func:`encode_split` turns a split into one features file: for each record the region proposals
-(the class-agnostic boxes of every object in the scene graph: the sim has no object detector), the
-CLIP global token of the image and of each proposal's crop, and the crop's pooled patch tokens.
-:func:`train_module` trains one module from the train split and its features and writes a
-self-describing checkpoint. ``train_module_task`` is its Ray task.
+:func:`train_module` trains one module from the train split, its practice dialogs
+(sim/prograsp/practice.py) and its features, and writes a self-describing checkpoint;
+``train_module_task`` is its Ray task. The discriminative A-int trains in workers/prograsp/interpret.py.
 """
 
 from __future__ import annotations
 
 import random
 import time
-import warnings
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 import ray
 import torch
 
-from ela.models.clip.model import encode_texts, image_size_of, load_clip
+from ela.models.clip.model import encode_texts, load_clip
 from ela.models.dialog import DialogModel, DialogModelConfig
-from ela.models.metrics import iou
 from ela.models.prograsp.modules import (
     COLOUR,
     GEOMETRY,
     GroundingConfig,
     GroundingScorer,
-    box_geometry,
-    colour_descriptor,
-    crop_boxes,
     dialog_ids,
     dialog_loss,
     grounding_loss,
-    match_features,
     pad,
-    pool_patches,
-    region_tokens,
     target_ids,
     turn_ids,
     utterance_match,
 )
 from ela.models.text import WordTokenizer
-from ela.platform.checks import above, at_least
+from ela.platform.checks import above, at_least, probability
 from ela.platform.imdial import IMDialRecord, read_split
-from ela.workers.features import clip_image_features
+from ela.sim.prograsp.practice import PracticeConfig, practice_records
+from ela.workers.prograsp.features import load_features, match_box, proposal_tokens, question_match
 
 MODULES = ("vg", "qgen", "aint")
 
@@ -57,9 +47,20 @@ class ModuleTrainConfig:
     vg_epochs: int = at_least(1, default=30)  # passes over the (record, dialog prefix) pairs of eq. 4.2
     vg_hidden: int = at_least(1, default=128)  # width of VG's scorer
     vg_match: bool = True  # VG reads each utterance's CLIP match to every proposal (utterance_match)
+    # VG sums the instruction's reference and every round's reading (models/prograsp/interpret.py's
+    # RoundGrounding: a VG that interprets each answer as A-int does); False: the literal bag-of-words
+    # GroundingScorer of models/prograsp/modules.py
+    vg_rounds: bool = False
     # passes over the rounds for Q-gen (eq. 4.3) and A-int (eq. 4.4)
     dialog_epochs: int = at_least(1, default=12)
     counterfactual: bool = True  # A-int also learns how the sim user answers q_n when r* is another candidate
+    # A-int scores P(r | I, q, a) with models/prograsp/interpret.py (False: the paper's answer likelihood)
+    aint_discriminative: bool = True
+    aint_epochs: int = at_least(1, default=12)  # passes over the (question, proposal) examples
+    aint_holdout: float = probability(default=0.1)  # share of train scenes held out to choose the epoch
+    # practice dialogs drawn from the evaluation's process (sim/prograsp/practice.py) that VG and A-int
+    # also learn from, and Q-gen from their rounds the user could resolve
+    practice: PracticeConfig = field(default_factory=PracticeConfig)
     # Q-gen also learns this many simulated questions per train-scene proposal
     qgen_questions: int = at_least(0, default=2)
     aint_match: bool = True  # A-int reads how well q_n's CLIP text fits each proposal (match_features)
@@ -73,118 +74,6 @@ class ModuleTrainConfig:
     seed: int = at_least(0, default=0)  # initialization and batch order
     # torch threads in the training process, and the CPUs its Ray task asks for
     threads: int = at_least(1, default=1)
-
-
-@dataclass
-class ProposalConfig:
-    """How proposals are cut and encoded."""
-
-    # crop patch tokens pooled to a side x side grid for Q-gen and A-int
-    patch_side: int = at_least(1, default=4)
-    crop_margin: float = at_least(0, default=0.1)  # crops grow by this fraction of the box side on each side
-    batch: int = at_least(1, default=64)  # crops per CLIP forward pass
-
-
-def _load_image(split_path: Path, record: IMDialRecord) -> np.ndarray:
-    from PIL import Image
-
-    path = split_path.parent / record.image
-    if not path.is_file():
-        raise FileNotFoundError(f"{split_path}: record {record.id!r} names image {record.image!r}, missing")
-    return np.asarray(Image.open(path).convert("RGB"))
-
-
-def proposals_of(meta: dict) -> tuple[list[tuple], list[int]]:
-    """(boxes in pixels, object ids) of every object with a box in a scene's graph."""
-    objs = [o for o in meta["graph"]["objects"] if o.get("box")]
-    return [tuple(float(v) for v in o["box"]) for o in objs], [int(o["id"]) for o in objs]
-
-
-def proposal_features(
-    clip_model, image: np.ndarray, boxes: list[tuple], cfg: ProposalConfig | None = None
-) -> dict:
-    """The features of one image's proposals that the modules read: {"boxes" [N, 4] px, "image" [D],
-    "crops" [N, D], "patches" [N, side², D], "geometry" [N, 8], "colour" [N, 30]} (float32 tensors)
-    from ``image`` [H, W, 3] uint8 and its proposal ``boxes`` (pixels). The online episode calls it
-    for a freshly rendered image."""
-    from PIL import Image
-
-    cfg = cfg or ProposalConfig()
-    side = image_size_of(clip_model)
-    crops = np.stack([np.asarray(Image.fromarray(c).resize((side, side), Image.BILINEAR))
-                      for c in crop_boxes(image, boxes, cfg.crop_margin)])  # fmt: skip
-    enc = clip_image_features(clip_model, crops, cfg.batch, patches=True)
-    return {
-        "boxes": torch.tensor(boxes, dtype=torch.float32),
-        "image": torch.from_numpy(clip_image_features(clip_model, image[None])["global"][0]),
-        "crops": torch.from_numpy(enc["global"]),
-        "patches": torch.from_numpy(pool_patches(enc["patch"], cfg.patch_side)),
-        "geometry": torch.from_numpy(box_geometry(boxes, image.shape[1])),
-        "colour": torch.from_numpy(np.stack([colour_descriptor(image, b) for b in boxes])),
-    }
-
-
-def encode_split(split_path: str | Path, clip_path: str, out_path: str | Path,
-                 cfg: ProposalConfig | None = None) -> dict:  # fmt: skip
-    """Write the features file of one split (see the module docstring); returns {"records", "crops"}.
-
-    The file maps record id → {"boxes" [N, 4] px, "object_ids" [N], "image" [D], "crops" [N, D],
-    "patches" [N, side², D], "geometry" [N, 8], "colour" [N, 30]} (float32 tensors), written to a
-    temporary name first.
-    """
-    from ela.sim.prograsp.imdial_sim import read_scenes
-
-    cfg = cfg or ProposalConfig()
-    split_path, out_path = Path(split_path), Path(out_path)
-    _, records = read_split(split_path)
-    scenes = read_scenes(split_path)
-    model, _, _, _ = load_clip(clip_path)
-    out, n_crops = {}, 0
-    for record in records:
-        boxes, ids = proposals_of(scenes[record.id])
-        out[record.id] = proposal_features(model, _load_image(split_path, record), boxes, cfg)
-        out[record.id]["object_ids"] = torch.tensor(ids, dtype=torch.long)
-        n_crops += len(boxes)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    torch.save(out, tmp)
-    tmp.replace(out_path)
-    return {"records": len(out), "crops": n_crops}
-
-
-def load_features(path: str | Path) -> dict[str, dict[str, torch.Tensor]]:
-    """A features file of :func:`encode_split`, loaded with ``weights_only=True``."""
-    return torch.load(path, map_location="cpu", weights_only=True)
-
-
-def match_box(feat: dict, box) -> int:
-    """The index of the proposal that overlaps ``box`` most (labels and proposals share boxes)."""
-    return int(np.argmax(np.asarray(iou(feat["boxes"].numpy(), np.asarray(box, dtype=np.float64)))))
-
-
-def colour_of(feat: dict) -> torch.Tensor:
-    """``feat["colour"]`` [N, 30]; zeros with a warning for features built before the colour
-    descriptor existed (build them with :func:`proposal_features` to keep colour grounding)."""
-    if "colour" in feat:
-        return feat["colour"]
-    warnings.warn("proposal features without 'colour': using zeros; build them with proposal_features()",
-                  stacklevel=2)  # fmt: skip
-    return torch.zeros(feat["boxes"].shape[0], COLOUR)
-
-
-def proposal_tokens(feat: dict, index: int, match: np.ndarray | None = None) -> torch.Tensor:
-    """The ``[4 + P, D]`` DialogModel regions of proposal ``index`` (see region_tokens); with
-    ``match`` (the image's ``[N, MATCH]`` :func:`match_features` for one question) ``[5 + P, D]``."""
-    parts = (feat["image"], feat["crops"][index], feat["geometry"][index], colour_of(feat)[index],
-             feat["patches"][index])  # fmt: skip
-    row = None if match is None else match[index]
-    return torch.from_numpy(region_tokens(*(p.numpy() for p in parts), match=row))
-
-
-def question_match(feat: dict, question_text: np.ndarray) -> np.ndarray:
-    """A-int's ``[N, MATCH]`` match features of one question's CLIP text embedding over ``feat``'s
-    proposals."""
-    return match_features(feat["crops"].numpy(), question_text)
 
 
 def dialog_texts(records: list[IMDialRecord]) -> list[str]:
@@ -295,9 +184,11 @@ def counterfactual_rounds(records, feats, scenes: dict, seed: int = 0) -> list[t
     return out
 
 
-def simulated_questions(records, feats, scenes: dict, per_object: int, seed: int = 0) -> list[tuple]:
+def simulated_questions(records, feats, scenes: dict, per_object: int, seed: int = 0,
+                        perceivable: float = 0.0) -> list[tuple]:  # fmt: skip
     """(record id, proposal index r, history [ℓ], q) for ``per_object`` questions of IM-Dial-sim's
-    simulated questioner about every proposal r of each train scene (eq. 4.3 at round 1).
+    simulated questioner about every proposal r of each train scene (eq. 4.3 at round 1), a colour or
+    a position preferred with chance ``perceivable`` (sim_user.describe).
 
     A dialog asks about one or two of its candidates, so the train split names most categories a
     handful of times; Q-gen then learns a language prior ("do you mean the pen?") rather than to
@@ -313,8 +204,35 @@ def simulated_questions(records, feats, scenes: dict, per_object: int, seed: int
         for k, obj in enumerate(int(i) for i in feat["object_ids"]):
             for n in range(per_object):
                 rng = random.Random(f"{seed}:{r.id}:{obj}:{n}")
-                question, _ = SimQuestioner(meta["graph"], rng, verb).ask([obj])
+                question, _ = SimQuestioner(meta["graph"], rng, verb, perceivable).ask([obj])
                 out.append((r.id, k, [r.instruction], question))
+    return out
+
+
+def practice_split(records, scenes: dict, cfg: PracticeConfig, seed: int = 0) -> list[IMDialRecord]:
+    """The practice dialogs (sim/prograsp/practice.py) of every train record, ``cfg.dialogs`` each."""
+    from ela.sim.prograsp.intentions import load_intentions
+
+    table, out = load_intentions(), []
+    for r in records:
+        meta = scenes[r.id]
+        verb = table.get(meta["intention"]).verb if meta.get("intention") else None
+        out += practice_records(r, meta, cfg, verb, seed)
+    return out
+
+
+def resolved_rounds(records, feats: dict) -> list[tuple]:
+    """Q-gen's (record id, proposal index r, history, q) of every round of ``records`` whose question the
+    user could resolve (no "which one?" back): a question that picks out what it asks about."""
+    from ela.sim.prograsp.sim_user import answer_kind
+
+    out = []
+    for r in records:
+        history = [r.instruction]
+        for qa in r.rounds:
+            if answer_kind(qa.answer) != "which":
+                out.append((r.id, match_box(feats[r.id], qa.region), list(history), qa.question))
+            history += [qa.question, qa.answer]
     return out
 
 
@@ -397,19 +315,33 @@ def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features
     feats = load_features(features)
     from ela.sim.prograsp.imdial_sim import read_scenes
 
+    scenes = read_scenes(train_split)
+    practice = practice_split(records, scenes, cfg.practice, cfg.seed)
+    if (module == "aint" and cfg.aint_discriminative) or (module == "vg" and cfg.vg_rounds):
+        from ela.workers.prograsp.interpret import train_answer_scorer, train_round_grounding
+
+        if module == "vg":
+            ckpt, metrics = train_round_grounding(cfg, records + practice, feats, clip_path)
+        else:
+            ckpt, metrics = train_answer_scorer(cfg, records + practice, feats, scenes, clip_path)
+        ckpt.save(out_path)
+        return {**metrics, "vocab": len(ckpt.vocabulary), "seconds": time.perf_counter() - start}
     extra = None
     if module == "aint" and cfg.counterfactual:
-        extra = counterfactual_rounds(records, feats, read_scenes(train_split), cfg.seed)
-    if module == "qgen" and cfg.qgen_questions > 0:
-        extra = simulated_questions(records, feats, read_scenes(train_split), cfg.qgen_questions, cfg.seed)
-    tokenizer = WordTokenizer.build(dialog_texts(records) + [text for *_, text in extra or ()])
+        extra = counterfactual_rounds(records, feats, scenes, cfg.seed)
+    if module == "qgen":
+        extra = resolved_rounds(practice, feats)
+        if cfg.qgen_questions > 0:
+            extra += simulated_questions(records, feats, scenes, cfg.qgen_questions, cfg.seed,
+                                         cfg.practice.perceivable)  # fmt: skip
+    tokenizer = WordTokenizer.build(dialog_texts(records + practice) + [text for *_, text in extra or ()])
     question_text = None
     if module == "aint" and cfg.aint_match:
         clip_model, _, clip_tok, _ = load_clip(clip_path)
         questions = sorted({qa.question for r in records for qa in r.rounds})
         question_text = dict(zip(questions, encode_texts(clip_model, clip_tok, questions), strict=True))
     if module == "vg":
-        ckpt, metrics = train_vg(cfg, records, feats, tokenizer, clip_path)
+        ckpt, metrics = train_vg(cfg, records + practice, feats, tokenizer, clip_path)
     else:
         ckpt, metrics = train_dialog(cfg, module, records, feats, tokenizer, extra, question_text)
     ckpt.save(out_path)  # models/checkpoint.py: temporary name, fsync, rename
@@ -417,4 +349,3 @@ def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features
 
 
 train_module_task = ray.remote(num_cpus=1, max_retries=1)(train_module)
-encode_split_task = ray.remote(num_cpus=1, max_retries=1)(encode_split)

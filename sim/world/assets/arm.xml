@@ -92,6 +92,7 @@
     <position name="wrist_1" joint="wrist_1" class="wrist_joint"/>
     <position name="wrist_2" joint="wrist_2" class="wrist_joint"/>
     <position name="wrist_3" joint="wrist_3" class="wrist_joint"/>
-    <position name="gripper" joint="finger_left" kp="300" ctrlrange="0 0.05" forcerange="-25 25"/>
+    <!-- ctrlrange below 0 (the joint stops at 0): Arm.close squeezes by aiming past closed -->
+    <position name="gripper" joint="finger_left" kp="300" ctrlrange="-0.03 0.05" forcerange="-25 25"/>
   </actuator>
 </mujoco>
