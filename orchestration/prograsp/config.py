@@ -23,9 +23,9 @@ SIZE_KEYS = {"val": "val", "test-seen": "test_seen", "test-unseen": "test_unseen
 
 
 # each module's own switches in ModuleTrainConfig, logged on its MLflow run beside the shared ones
-MODULE_KEYS = {"vg": ("vg_epochs", "vg_rounds", "vg_hidden", "vg_match", "practice"),
+MODULE_KEYS = {"vg": ("vg_epochs", "vg_rounds", "vg_hidden", "vg_match", "aint_holdout", "practice"),
                "qgen": ("dialog_epochs", "qgen_questions", "d_model", "practice"),
-               "aint": ("dialog_epochs", "aint_discriminative", "aint_epochs", "aint_holdout",
+               "aint": ("dialog_epochs", "aint_discriminative", "aint_epochs", "aint_holdout", "vg_hidden",
                         "counterfactual", "aint_match", "d_model", "practice")}  # fmt: skip
 
 
@@ -103,5 +103,6 @@ def check(cfg: PrograspEvalConfig) -> PrograspEvalConfig:
                           "eval.rounds", cfg.eval.rounds, f"pragmatic.rounds={cfg.eval.rounds}")  # fmt: skip
     seed = cfg.seed
     pragmatic = replace(cfg.pragmatic, seed=seed)
+    train = replace(cfg.train, seed=seed, practice=replace(cfg.train.practice, rounds=T))
     return replace(cfg, pragmatic=pragmatic, eval=replace(cfg.eval, rounds=T, seed=seed),
-                   train=replace(cfg.train, seed=seed))  # fmt: skip
+                   train=train)  # fmt: skip

@@ -92,7 +92,7 @@ class GraspResult:
 class GraspPlan:
     """A top grasp in world coordinates."""
 
-    target_xyz: np.ndarray  # m, sim/prograsp/grasp_target.py's target (mean of the off-plane points)
+    target_xyz: np.ndarray  # m, the mean of the object's points (the largest cluster above the table)
     centre_xy: np.ndarray  # m, where the fingers close, seen from above
     top_z: float  # m, the object's top height
     grasp_z: float  # m, TCP height at closing

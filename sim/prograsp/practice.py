@@ -17,6 +17,7 @@ out; a "yes" or an answer that names the target leaves the target alone).
 from __future__ import annotations
 
 import random
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from ela.platform.checks import at_least, probability
@@ -38,14 +39,14 @@ class PracticeConfig:
 
 def practice_dialog(graph: dict, candidate_ids: list[int], target_id: int, rng: random.Random,
                     verb: str | None = None, cfg: PracticeConfig | None = None,
-                    user_config: SimUserConfig | None = None,
+                    user_config: SimUserConfig | None = None, vocabulary: Iterable[str] | None = None,
                     ) -> tuple[list[QARound], list[list[tuple]], list[int]]:  # fmt: skip
     """One practice dialog of ``cfg.rounds`` rounds about the scene ``graph`` whose user wants
     ``target_id``: (rounds, region labels R_0..R_T as lists of boxes, the object id each round asked
-    about)."""
+    about). A vague question names only categories of ``vocabulary`` (SimQuestioner's)."""
     cfg = cfg or PracticeConfig()
     box = {o["id"]: tuple(float(v) for v in o["box"]) for o in graph["objects"] if o["box"]}
-    questioner = SimQuestioner(graph, rng, verb, cfg.perceivable, cfg.vague)
+    questioner = SimQuestioner(graph, rng, verb, cfg.perceivable, cfg.vague, vocabulary)
     user = SimUser(target_id, graph, rng, user_config)
     remaining = list(candidate_ids)
     rounds, labels, asked_ids = [], [[box[i] for i in remaining]], []
@@ -65,16 +66,18 @@ def practice_dialog(graph: dict, candidate_ids: list[int], target_id: int, rng: 
 
 
 def practice_records(record: IMDialRecord, meta: dict, cfg: PracticeConfig, verb: str | None = None,
-                     seed: int = 0) -> list[IMDialRecord]:  # fmt: skip
+                     seed: int = 0, vocabulary: Iterable[str] | None = None,
+                     ) -> list[IMDialRecord]:  # fmt: skip
     """``cfg.dialogs`` practice dialogs on the scene of ``record`` (its ``<split>.scenes.jsonl`` entry
-    ``meta``), as records with the same id and image: targets drawn from the candidates, one seed each."""
+    ``meta``), as records with the same id and image: targets drawn from the candidates, one seed each;
+    vague questions name only categories of ``vocabulary``."""
     graph, candidates = meta["graph"], [int(i) for i in meta["candidate_ids"]]
     box = {o["id"]: tuple(float(v) for v in o["box"]) for o in graph["objects"] if o["box"]}
     out = []
     for k in range(cfg.dialogs):
         rng = random.Random(f"practice:{seed}:{record.id}:{k}")
         target = rng.choice(candidates)
-        rounds, labels, _ = practice_dialog(graph, candidates, target, rng, verb, cfg)
+        rounds, labels, _ = practice_dialog(graph, candidates, target, rng, verb, cfg, None, vocabulary)
         out.append(IMDialRecord(record.id, record.image, record.instruction, list(record.candidates),
                                 box[target], rounds, labels))  # fmt: skip
     return out

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import random
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from ela.sim.world.objects import CATEGORIES, COLORS
@@ -386,13 +387,16 @@ class SimQuestioner:
     description that picks out that object in ``graph``; ``verb`` ("drink from") adds intention-specific
     questions ("Do you want to drink from the red can?"). ``perceivable`` is :func:`describe`'s;
     with chance ``vague`` (0..1) a question names its object by the bare noun even where that does not
-    pick it out, or (half of those) by a category the scene does not hold, as a learned questioner
-    does (the user then asks back)."""
+    pick it out, or (half of those) by a category of ``vocabulary`` (default: every category; the
+    train split's seen ones keep held-out nouns out of training) that the scene does not hold, as a
+    learned questioner does (the user then asks back)."""
 
     def __init__(self, graph: dict, rng: random.Random, verb: str | None = None,
-                 perceivable: float = 0.0, vague: float = 0.0):  # fmt: skip
+                 perceivable: float = 0.0, vague: float = 0.0,
+                 vocabulary: Iterable[str] | None = None):  # fmt: skip
         self.graph, self.rng, self.verb = graph, rng, verb
         self.perceivable, self.vague = perceivable, vague
+        self.vocabulary = sorted(CATEGORIES if vocabulary is None else vocabulary)
         self.by_id = {o["id"]: o for o in graph["objects"]}
 
     def ask(self, remaining: list[int]) -> tuple[str, int]:
@@ -401,8 +405,9 @@ class SimQuestioner:
         self.rng.shuffle(order)
         if self.vague and self.rng.random() < self.vague:  # the bare noun, or one the scene lacks
             present = {o["category"] for o in self.graph["objects"]}
-            if self.rng.random() < 0.5:
-                return self._question(label(self.rng.choice(sorted(set(CATEGORIES) - present)))), order[0]
+            absent = [c for c in self.vocabulary if c not in present]
+            if absent and self.rng.random() < 0.5:
+                return self._question(label(self.rng.choice(absent))), order[0]
             return self._question(label(self.by_id[order[0]]["category"])), order[0]
         for obj_id in order:
             desc = describe(self.by_id[obj_id], self.graph, self.rng, self.perceivable)

@@ -287,7 +287,9 @@ class Arm:
 
     @property
     def gripper_target(self) -> float:
-        """The commanded gripper state (1 open, 0 closed), read from the actuator's control."""
+        """The commanded gripper state (1 open, 0 closed), read from the actuator's control; below 0
+        (down to -0.6) while Arm.close squeezes past closed, so that a later command that keeps the
+        gripper (``EECommand(gripper=None)``, the grasp's lift) keeps the squeeze."""
         return float(self.data.ctrl[self._grip_act] / FINGER_OPEN)
 
     def get_reference(self) -> tuple[np.ndarray, np.ndarray] | None:

@@ -240,6 +240,8 @@ def test_presets_load_and_bad_keys_are_named() -> None:
     default = parse([])
     assert all(default.sizes.as_splits()[s] >= 200 for s in EVAL_SPLITS) and default.seeds == 1
     assert parse(["preset=smoke", "seeds=3"]).seeds == 3
+    two = parse(["preset=smoke", "pragmatic.rounds=2"])  # practice dialogs run T rounds, like the evaluation
+    assert two.eval.rounds == two.train.practice.rounds == 2 and default.train.practice.rounds == 3
     with pytest.raises(ConfigError, match="seeds=0: expected an integer >= 1"):
         parse(["preset=smoke", "seeds=0"])
     with pytest.raises(ConfigError, match="online.episodes=5: .* sizes.test_seen=4"):

@@ -119,3 +119,14 @@ def test_wrist_and_cluster_helpers():
     b = rng.uniform(0.0, 0.02, (50, 3)) + [0.2, 0.0, 0.0]
     kept = largest_cluster(np.concatenate([a, b]))
     assert kept.shape[0] == 200 and kept[:, 0].max() < 0.06
+
+
+def test_the_squeeze_of_arm_close_lasts_through_the_moves_that_keep_the_gripper():
+    from ela.sim.world.arm import EECommand
+
+    scene, arm = _scene(7, "can", "medium")
+    arm.close(squeeze=0.03, speed=0.1)
+    assert arm.gripper_target == pytest.approx(-0.6)  # 3 cm past closed, in units of the 5 cm opening
+    arm.apply(EECommand(0.0, 0.0, 0.05))  # gripper=None keeps it: the lift does not loosen the grasp
+    assert arm.gripper_target == pytest.approx(-0.6)
+    scene.close()

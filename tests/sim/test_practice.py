@@ -42,7 +42,7 @@ def test_practice_dialogs_run_T_rounds_with_labels_the_answers_allow(scenes) -> 
                     assert labels[n + 1] == labels[n]
                 # the answer is the one the user who wants the target gives
                 truth = SimUser(target, graph, 0).is_about_target(qa.question)
-                assert (kind == "yes") == (truth is True) or kind != "yes"
+                assert kind == {True: "yes", False: "no", None: "which"}[truth]
     share = {k: kinds.count(k) / len(kinds) for k in ("yes", "no", "which")}
     assert share["which"] > 0.05 and share["yes"] > 0.1 and share["no"] > 0.2, share  # like the evaluation's
 
@@ -96,3 +96,19 @@ def test_perceivable_descriptions_say_a_colour_or_a_position_where_one_picks_the
                     m = parse_mention(d)
                     assert (m.colors or m.position) and m.landmark is None, d
     assert found > 10
+
+
+def test_vague_questions_name_only_the_vocabulary_they_are_given(scenes) -> None:
+    from ela.sim.prograsp.intentions import load_intentions
+
+    table = load_intentions()
+    seen = table.seen_categories()
+    named = set()
+    for record, meta in scenes:
+        for s in range(10):
+            rng = random.Random(f"{record.id}:{s}")
+            cands = meta["candidate_ids"]
+            rounds, _, _ = practice_dialog(meta["graph"], cands, cands[0], rng, cfg=PracticeConfig(vague=1.0),
+                                           vocabulary=seen)  # fmt: skip
+            named |= {c for qa in rounds for c in parse_mention(qa.question).categories}
+    assert named and named <= set(seen) and not named & table.held_out  # test-unseen's nouns stay out

@@ -242,7 +242,14 @@ def test_the_offline_check_scores_each_gold_round_beside_chance(data) -> None:
     assert out["ids"] == [f"{r.id}#{n}" for r in records for n in range(1, len(r.rounds) + 1)]
     paper = PrograspModules(data["clip"], c["vg_bag"], c["qgen"], c["aint_gen"], EvalConfig())
     generative = grounding_check(paper, records, feats)  # the paper's A-int and the bag-of-words VG
-    assert generative["ids"] == out["ids"] and generative["aint"]["chance"] == out["aint"]["chance"]
+    assert generative["ids"] == out["ids"] and set(generative["aint"]["hit"]) <= {0, 1}
+    # the discriminative A-int's hit is its argmax over the record's candidates for the gold answer
+    first, feat = records[0], feats[records[0].id]
+    boxes = [tuple(b) for b in feat["boxes"].tolist()]
+    cands = sorted({match_box(feat, b) for b in [*first.candidates, first.target]})
+    qa = first.rounds[0]
+    scores = modules.answer_fn(feat)(qa.question, qa.answer, [boxes[i] for i in cands])
+    assert out["aint"]["hit"][0] == int(cands[int(np.argmax(scores))] == match_box(feat, first.target))
     for module in ("vg", "aint"):
         assert len(out[module]["hit"]) == len(out[module]["chance"]) == len(out["ids"]) > 0
         assert set(out[module]["hit"]) <= {0, 1}

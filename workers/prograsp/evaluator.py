@@ -150,7 +150,8 @@ class PrograspModules:
         return qgen
 
     def answer_fn(self, feat: dict):
-        """A-int for one image: ``aint(question, answer, boxes) -> [R]`` log P_A(a | I, r, q), nats."""
+        """A-int for one image: ``aint(question, answer, boxes) -> [R]`` log P_A(a | I, r, q) in nats (the
+        discriminative A-int: log P(r | I, q, a), equal to it up to a constant in r)."""
         index = {tuple(float(v) for v in b): i for i, b in enumerate(feat["boxes"].tolist())}
 
         def aint(question, answer, regions):

@@ -58,8 +58,9 @@ class ModuleTrainConfig:
     aint_discriminative: bool = True
     aint_epochs: int = at_least(1, default=12)  # passes over the (question, proposal) examples
     aint_holdout: float = probability(default=0.1)  # share of train scenes held out to choose the epoch
-    # practice dialogs drawn from the evaluation's process (sim/prograsp/practice.py) that VG and A-int
-    # also learn from, and Q-gen from their rounds the user could resolve
+    # practice dialogs drawn from the evaluation's process (sim/prograsp/practice.py) that VG and the
+    # discriminative A-int also learn from, and Q-gen from their rounds whose question picks its object
+    # out (their rounds is T: the job sets it from pragmatic.rounds)
     practice: PracticeConfig = field(default_factory=PracticeConfig)
     # Q-gen also learns this many simulated questions per train-scene proposal
     qgen_questions: int = at_least(0, default=2)
@@ -210,28 +211,31 @@ def simulated_questions(records, feats, scenes: dict, per_object: int, seed: int
 
 
 def practice_split(records, scenes: dict, cfg: PracticeConfig, seed: int = 0) -> list[IMDialRecord]:
-    """The practice dialogs (sim/prograsp/practice.py) of every train record, ``cfg.dialogs`` each."""
+    """The practice dialogs (sim/prograsp/practice.py) of every train record, ``cfg.dialogs`` each; their
+    vague questions name only seen categories (test-unseen's stay out of training)."""
     from ela.sim.prograsp.intentions import load_intentions
 
     table, out = load_intentions(), []
+    seen = table.seen_categories()
     for r in records:
         meta = scenes[r.id]
         verb = table.get(meta["intention"]).verb if meta.get("intention") else None
-        out += practice_records(r, meta, cfg, verb, seed)
+        out += practice_records(r, meta, cfg, verb, seed, seen)
     return out
 
 
-def resolved_rounds(records, feats: dict) -> list[tuple]:
-    """Q-gen's (record id, proposal index r, history, q) of every round of ``records`` whose question the
-    user could resolve (no "which one?" back): a question that picks out what it asks about."""
-    from ela.sim.prograsp.sim_user import answer_kind
+def resolved_rounds(records, feats: dict, scenes: dict) -> list[tuple]:
+    """Q-gen's (record id, proposal index r, history, q) of every round of ``records`` whose question
+    picks out the object it asks about, and only it, in the scene graph (``scenes``, by record id)."""
+    from ela.sim.prograsp.sim_user import parse_mention, resolve
 
     out = []
     for r in records:
-        history = [r.instruction]
+        history, graph, feat = [r.instruction], scenes[r.id]["graph"], feats[r.id]
         for qa in r.rounds:
-            if answer_kind(qa.answer) != "which":
-                out.append((r.id, match_box(feats[r.id], qa.region), list(history), qa.question))
+            k = match_box(feat, qa.region)
+            if [o["id"] for o in resolve(parse_mention(qa.question), graph)] == [int(feat["object_ids"][k])]:
+                out.append((r.id, k, list(history), qa.question))
             history += [qa.question, qa.answer]
     return out
 
@@ -330,7 +334,7 @@ def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features
     if module == "aint" and cfg.counterfactual:
         extra = counterfactual_rounds(records, feats, scenes, cfg.seed)
     if module == "qgen":
-        extra = resolved_rounds(practice, feats)
+        extra = resolved_rounds(practice, feats, scenes)
         if cfg.qgen_questions > 0:
             extra += simulated_questions(records, feats, scenes, cfg.qgen_questions, cfg.seed,
                                          cfg.practice.perceivable)  # fmt: skip
