@@ -233,6 +233,7 @@ with Bus(BusConfig(listen=[], connect=[endpoint])) as bus:
         bus.publish_json("ela/run1/sim/w0/state", {"step": i})
         if i % 10 == 0:
             bus.publish_bytes("ela/run1/sim/w0/frame", frame, encoding="image/png")
+            time.sleep(0.005)  # the bus drops under congestion: a steady stream, not a burst
     bus.publish_bytes("ela/run1/sim/w0/raw", b"\x00\x01")
     bus.publish_json("ela/other/sim/w0/state", {"step": -1})
     time.sleep(1.0)
