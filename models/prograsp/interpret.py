@@ -56,13 +56,6 @@ def rank_features(geometry: np.ndarray) -> np.ndarray:
     return out
 
 
-def relative_match(crops: np.ndarray, text: np.ndarray, scale: float = 10.0) -> np.ndarray:
-    """``[N]`` float32: ``scale`` · (cos − mean over the image's proposals) of each L2-normalized CLIP
-    crop embedding (``crops`` [N, D]) with one utterance's text embedding (``text`` [D])."""
-    cos = np.asarray(crops, dtype=np.float32) @ np.asarray(text, dtype=np.float32)
-    return (scale * (cos - cos.mean())).astype(np.float32)
-
-
 @dataclass
 class AnswerScorerConfig:
     feature_dim: int  # width of a CLIP crop feature and of the CLIP text embedding

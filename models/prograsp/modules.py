@@ -222,11 +222,17 @@ def utterance_match(crops: np.ndarray, texts: np.ndarray, max_turns: int, scale:
     answers stay apart instead of blurring into one mean embedding."""
     crops = np.asarray(crops, dtype=np.float32)
     texts = np.asarray(texts, dtype=np.float32).reshape(-1, crops.shape[1])
-    cos = crops @ texts.T  # [N, U]
     out = np.zeros((crops.shape[0], max_turns), dtype=np.float32)
-    for k in range(cos.shape[1]):
-        out[:, min(k, max_turns - 1)] = scale * (cos[:, k] - cos[:, k].mean())
+    for k, text in enumerate(texts):
+        out[:, min(k, max_turns - 1)] = relative_match(crops, text, scale)
     return out
+
+
+def relative_match(crops: np.ndarray, text: np.ndarray, scale: float = 10.0) -> np.ndarray:
+    """``[N]`` float32: ``scale`` · (cos − mean over the image's proposals) of each L2-normalized CLIP
+    crop embedding (``crops`` [N, D]) with one utterance's text embedding (``text`` [D])."""
+    cos = np.asarray(crops, dtype=np.float32) @ np.asarray(text, dtype=np.float32)
+    return (scale * (cos - cos.mean())).astype(np.float32)
 
 
 def turn_ids(tokenizer: WordTokenizer, utterances: Sequence[str]) -> tuple[list[int], list[int]]:

@@ -13,9 +13,8 @@ from ela.models.prograsp.interpret import (
     AnswerScorerConfig,
     answer_loss,
     rank_features,
-    relative_match,
 )
-from ela.models.prograsp.modules import COLOUR, box_geometry, masked_log_softmax
+from ela.models.prograsp.modules import COLOUR, box_geometry, masked_log_softmax, relative_match
 
 
 def test_rank_features_place_each_proposal_among_the_others() -> None:

@@ -22,9 +22,15 @@ from ela.models.prograsp.interpret import (
     RoundGrounding,
     answer_loss,
     rank_features,
+)
+from ela.models.prograsp.modules import (
+    COLOUR,
+    GEOMETRY,
+    grounding_loss,
+    masked_log_softmax,
+    pad,
     relative_match,
 )
-from ela.models.prograsp.modules import COLOUR, GEOMETRY, grounding_loss, masked_log_softmax, pad
 from ela.models.text import WordTokenizer
 from ela.sim.prograsp.sim_user import SimUser
 from ela.workers.prograsp.features import match_box
