@@ -7,6 +7,7 @@ same unit i. The paired functions work on the differences ``a - b``, so a positi
 ``a`` scored higher.
 
 - ``bootstrap_ci``: the interval of a statistic (default the mean) over units, percentile or BCa.
+- ``wilson_interval``: the interval of a success rate from its count (a chart's error bars).
 - ``paired_bootstrap``: the interval of the mean difference of two paired arms.
 - ``paired_permutation_test``: the sign-flip test of a zero mean difference (exact for small n).
 - ``sign_test`` / ``mcnemar_exact``: exact binomial tests on the wins and losses of paired outcomes.
@@ -185,6 +186,18 @@ def bootstrap_ci(
     if method == "bca":
         levels = _bca_levels(values, statistic, point, replicates, alpha)
     return _percentile_interval(point, replicates, levels)
+
+
+def wilson_interval(successes: int, n: int, *, confidence: float = CONFIDENCE) -> Interval:
+    """The Wilson score interval of a success rate, ``successes`` of ``n`` trials: no resampling, and
+    an interval of positive width at 0 and at n (where a bootstrap of 1/0 outcomes collapses)."""
+    _check_confidence(confidence)
+    if n < 1 or not 0 <= successes <= n or int(successes) != successes:
+        raise ValueError(f"wilson_interval: expected 0 <= successes <= n and n >= 1, got {successes} of {n}")
+    z, p = float(ndtri(0.5 + confidence / 2)), successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return Interval(p, max(0.0, centre - half), min(1.0, centre + half))
 
 
 def paired_bootstrap(

@@ -40,6 +40,7 @@ from ela.sim.tasks.episode import names_graph
 from ela.sim.telemetry import EnvTelemetry, encode_png  # noqa: F401 - encode_png: callers import it here
 from ela.sim.world.arm import MAX_STEP_DEG, MAX_STEP_M, Arm, EECommand, MoveResult
 from ela.sim.world.scene import build_scene
+from ela.sim.world.scene_spec import OBSERVATION_CAMERAS
 
 START_DRAWS = 20  # scenes a reset draws (the seed, then seeds derived from it) for one that is not solved yet
 PROPRIO = (
@@ -63,7 +64,9 @@ class EnvConfig:
     task: str = "pick_up"  # a name in ela.sim.tasks.TASKS
     image_size: int = 128  # px, square RGB (and depth) observations
     depth: bool = False  # add a depth image (m) to the observation
-    camera: str = "front"  # camera the observation is rendered from
+    camera: str = (
+        "front"  # camera the observation is rendered from (sim/world/scene_spec.py OBSERVATION_CAMERAS)
+    )
     max_steps: int | None = None  # supervisions per episode; None = the task's max_steps
     role: str = "sim"  # telemetry role in the key ela/<run_id>/<role>/<worker>/<stream>
     frame_every: int = 1  # publish / record every n-th frame (0 = no frames)
@@ -90,19 +93,28 @@ class TabletopEnv(gym.Env):
         config: EnvConfig | None = None,
         render_mode: str | None = None,
         continuous: bool = False,
+        camera: str = "front",
     ):
         """task: a name in ela.sim.tasks.TASKS; image_size: px of the square observations; depth: add
         a depth image (m); bus: an ela.platform.bus.Bus (or None) for telemetry under run_id/worker;
         recorder: an ela.platform.recorder.McapRecorder (or None); config: the observation settings
         at once (it wins over task, image_size, depth and continuous); render_mode: None or
         "rgb_array" (render() returns the frame); continuous: declare the 8-value command Box as the
-        action space instead of the vocabulary's ids."""
+        action space instead of the vocabulary's ids; camera: the camera of the observations (a name
+        in sim/world/scene_spec.py's CAMERAS)."""
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"TabletopEnv render_mode={render_mode!r}: expected None or one of {RENDER_MODES}"
             )
         self.render_mode = render_mode
-        self.cfg = config or EnvConfig(task=task, image_size=image_size, depth=depth, continuous=continuous)
+        self.cfg = config or EnvConfig(
+            task=task, image_size=image_size, depth=depth, continuous=continuous, camera=camera
+        )
+        if self.cfg.camera not in OBSERVATION_CAMERAS:
+            raise ValueError(
+                f"TabletopEnv camera={self.cfg.camera!r}: expected one of {list(OBSERVATION_CAMERAS)}"
+            )
+        self.camera = OBSERVATION_CAMERAS[self.cfg.camera]  # the model's name of the camera
         self.task = make_task(self.cfg.task)
         self.vocab: Vocabulary = self.task.vocab
         self.bus, self.recorder, self.run_id, self.worker = bus, recorder, run_id, worker
@@ -214,7 +226,7 @@ class TabletopEnv(gym.Env):
         return np.concatenate([q, extra]).astype(np.float32)
 
     def _observe(self) -> dict:
-        rgb, depth = self.scene.render(self.cfg.camera, depth=self.cfg.depth)
+        rgb, depth = self.scene.render(self.camera, depth=self.cfg.depth)
         obs = {"rgb": rgb, "proprio": self.proprio(), "instruction": self.instruction}
         if self.cfg.depth:
             obs["depth"] = depth.astype(np.float32)
@@ -227,7 +239,7 @@ class TabletopEnv(gym.Env):
             return None
         if self.scene is None:
             raise RuntimeError("TabletopEnv.render called before reset()")
-        return self.scene.render(self.cfg.camera)[0]
+        return self.scene.render(self.camera)[0]
 
     def _info(self, success: bool, act: Action | None, delta, result: MoveResult | None = None) -> dict:
         info = {

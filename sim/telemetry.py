@@ -183,9 +183,9 @@ class EnvTelemetry:
                 png,
                 format="png",
                 log_time_ns=t,
-                frame_id=fs.camera_frame(self.env.cfg.camera),
+                frame_id=fs.camera_frame(self.env.camera),
             )
         if self._scene_sinks():
             n = self.env.cfg.image_size
             for name, calibration in fs.camera_calibrations(self.env.scene.model, n, n, t).items():
-                self._foxglove(f"calibration_{name}", calibration, t)
+                self._foxglove(f"calibration_{name.replace('/', '_')}", calibration, t)  # arm/wrist

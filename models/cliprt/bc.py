@@ -104,7 +104,9 @@ class BCPolicy:
         """The vocabulary id of the most likely action for one uint8 [H, W, 3] frame."""
         if self._instruction is None:
             raise RuntimeError("BCPolicy.act before reset(instruction)")
-        context = self.model.encoder.encode_image(np.asarray(image)[None]) + self._instruction
+        context = self.model.encoder.fuse(
+            self.model.encoder.encode_image(np.asarray(image)[None]), self._instruction
+        )
         return self.model.ids[int(self.model.head(context)[0].argmax())]
 
 

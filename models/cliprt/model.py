@@ -45,6 +45,7 @@ from ela.platform.checks import at_least
 
 KIND = "cliprt"  # the checkpoint kind of a CLIP-RT policy
 ACTION_TEXT_STYLES = ("language", "opaque")
+FUSIONS = ("add", "film")  # CLIPRTConfig.fusion
 MAX_LOGIT_SCALE = 100.0  # clamp on the exp-scale during training, as in CLIP
 
 
@@ -55,6 +56,10 @@ class CLIPRTConfig:
     # exp-scale of the cosines at construction; 0 keeps the backbone's
     logit_scale_init: float = at_least(0, default=10.0)
     logit_bias_init: float = -10.0  # bias of the logits at construction (SigLIP's init; 0 = eq. 5.4)
+    # how the context joins image and instruction: "add" is eq. 5.3, c = f(v) + g(l'); "film" (a
+    # deviation from the paper) lets the instruction scale and shift the image's features,
+    # c = f(v) * (1 + W_g g(l')) + W_b g(l') + g(l'), starting as eq. 5.3 (W = 0)
+    fusion: str = "add"
 
 
 def opaque_action_text(action_id: int) -> str:
@@ -73,6 +78,8 @@ def check_config(cfg: CLIPRTConfig) -> None:
             f"CLIPRTConfig.logit_scale_init={cfg.logit_scale_init!r}: expected 0 (keep) or in (0, "
             f"{MAX_LOGIT_SCALE}]"
         )
+    if cfg.fusion not in FUSIONS:
+        raise ValueError(f"CLIPRTConfig.fusion={cfg.fusion!r}: expected one of {list(FUSIONS)}")
     if not math.isfinite(cfg.logit_bias_init):
         raise ValueError(f"CLIPRTConfig.logit_bias_init={cfg.logit_bias_init!r}: expected a finite number")
 
@@ -102,6 +109,12 @@ class CLIPRT(nn.Module):
             self.logit_bias_param = None
         self.mean, self.std = image_mean_std(self.clip)
         self.image_size = image_size_of(self.clip)
+        self.film = None  # the "film" fusion's map from g(l') to a scale and a shift of f(v)
+        if cfg.fusion == "film":
+            width = int(model_config_of(cfg.clip)["embed_dim"])
+            self.film = nn.Linear(width, 2 * width)
+            nn.init.zeros_(self.film.weight)
+            nn.init.zeros_(self.film.bias)
         self.to(cfg.clip.device)
         self.eval()
 
@@ -179,7 +192,18 @@ class CLIPRT(nn.Module):
             raise ValueError(
                 f"instructions: expected {image.shape[0]} (one per image), got {len(instructions)}"
             )
-        return image + self.encode_instructions(instructions)
+        return self.fuse(image, self.encode_instructions(instructions))
+
+    def fuse(self, image: torch.Tensor, instruction: torch.Tensor) -> torch.Tensor:
+        """The context of ``[N, D]`` image and instruction embeddings: their sum (eq. 5.3), or with
+        ``fusion="film"`` the image's features scaled and shifted by the instruction, plus it.
+
+        With the sum, ĉ·ẑ ranks actions by an image vote plus an instruction vote (|c| is the same for
+        every action), so the instruction cannot change what the image votes for; the film fusion can."""
+        if self.film is None:
+            return image + instruction
+        scale, shift = self.film(instruction).chunk(2, dim=-1)
+        return image * (1 + scale) + shift + instruction
 
     def encode_actions(self, texts: list[str], ids: list[int] | None = None) -> torch.Tensor:
         """z = g(u) (eq. 5.3): ``[K, D]`` embeddings of K actions (texts per :meth:`action_texts`)."""
@@ -201,7 +225,7 @@ class CLIPRT(nn.Module):
         action_ids: torch.Tensor,
     ) -> torch.Tensor:
         """The loss of eq. 5.4 from model inputs (what DDP wraps); see :meth:`batch_inputs`."""
-        context = self.clip.encode_image(pixels) + self.encode_unique_text(prompt_tokens)
+        context = self.fuse(self.clip.encode_image(pixels), self.encode_unique_text(prompt_tokens))
         action = self.encode_unique_text(action_tokens)
         return contrastive_imitation_loss(context, action, action_ids, self.logit_scale, self.logit_bias)
 
@@ -322,15 +346,29 @@ def check_fits(cfg: CLIPRTConfig, path: str | Path) -> Checkpoint:
             f"CLIP-RT checkpoint {str(path)!r} was trained with action_text={saved.action_text!r}, "
             f"but CLIPRTConfig.action_text={cfg.action_text!r}"
         )
+    if saved.fusion != cfg.fusion and saved.fusion != "add":
+        raise ValueError(
+            f"CLIP-RT checkpoint {str(path)!r} was trained with fusion={saved.fusion!r}, but "
+            f"CLIPRTConfig.fusion={cfg.fusion!r} (only an 'add' checkpoint starts another fusion)"
+        )
     return ckpt
 
 
 def cliprt_from_checkpoint(cfg: CLIPRTConfig, path: str | Path) -> CLIPRT:
     """A CLIPRT built as ``cfg`` holding every weight of the checkpoint at ``path``, its logit scale
     and bias included (``cfg.clip.pretrained`` is not loaded: the file has the weights). Checked by
-    :func:`check_fits`; the model is on ``cfg.clip.device``."""
+    :func:`check_fits`; the model is on ``cfg.clip.device``. A ``fusion="film"`` config may start from
+    an eq. 5.3 (``"add"``) checkpoint: its film layer then starts at zero, the checkpoint's policy."""
     ckpt = check_fits(cfg, path)
-    return ckpt.load_into(CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained=""))))
+    model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="")))
+    if config_from_dict(ckpt.config("cliprt")).fusion == cfg.fusion:
+        return ckpt.load_into(model)
+    # an eq. 5.3 checkpoint under the film fusion: all of its weights; the film layer keeps its zero
+    # init, so the model starts as the checkpoint's policy
+    film, model.film = model.film, None
+    ckpt.load_into(model)
+    model.film = film
+    return model
 
 
 def rebuild_cliprt(ckpt: Checkpoint, device: str = "cpu") -> CLIPRT:

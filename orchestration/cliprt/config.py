@@ -13,6 +13,7 @@ from ela.orchestration.job import JobConfig, load_job_config
 from ela.platform.checks import at_least, non_empty
 from ela.platform.config import ConfigError
 from ela.sim.tasks import TASKS
+from ela.sim.world.scene_spec import OBSERVATION_CAMERAS
 from ela.workers.cliprt.collect import CollectConfig
 from ela.workers.cliprt.evaluator import EvalConfig
 from ela.workers.cliprt.learner import LearnerConfig
@@ -26,6 +27,9 @@ class Variant:
     action_text: str = "language"  # "opaque" for CLIP-RT-Action
     finetune: bool = True  # False: evaluate the pretrained model as is (CLIP-RT-Zero)
     std: bool = True  # finetune on STD data too (False: CLIP-RT-Passive)
+    # the context's fusion (CLIPRTConfig.fusion): "add" is eq. 5.3; "film" the deviation that lets the
+    # instruction change what the image votes for, finetuned from the same eq. 5.3 pretraining
+    fusion: str = "add"
 
     @property
     def learned(self) -> bool:
@@ -47,6 +51,7 @@ VARIANTS = {
     "cliprt_passive": Variant("cliprt", std=False),
     "cliprt_zero": Variant("cliprt", finetune=False),
     "bc": Variant("bc"),
+    "cliprt_film": Variant("cliprt", fusion="film"),  # a deviation from the paper (docs/cliprt.md)
     # the reference baseline of the closed-loop trials: uniform draws among the vocabulary's actions
     "random": Variant("random", finetune=False, std=False),
 }
@@ -56,6 +61,7 @@ LABELS = {
     "cliprt_passive": "CLIP-RT-Passive",
     "cliprt_zero": "CLIP-RT-Zero",
     "bc": "BC",
+    "cliprt_film": "CLIP-RT-FiLM",
     "random": "Random",
 }  # each variant's name in tables and findings
 
@@ -68,6 +74,9 @@ class CliprtAblationConfig(JobConfig):
     variants: list[str] = non_empty(factory=lambda: list(VARIANTS))  # in VARIANTS
     # px of every observation (sets collect, std, pretrain and eval image sizes)
     image_size: int = at_least(1, default=128)
+    # the camera of every observation (sets collect, std, pretrain and eval cameras): a name in
+    # sim/world/scene_spec.py's OBSERVATION_CAMERAS ("front", "top", "side", "wrist")
+    camera: str = "front"
     dataset: str = ""  # an existing dataset index (workers/cliprt/collect.py layout) instead of collecting
     collect: CollectConfig = field(default_factory=CollectConfig)  # teleoperated demonstrations
     std: StdRunConfig = field(default_factory=StdRunConfig)  # the STD fleet
@@ -117,19 +126,23 @@ def pretrain_params(action_text: str, cfg: CliprtAblationConfig, k: int = 0) -> 
 
 
 def resolve(cfg: CliprtAblationConfig) -> CliprtAblationConfig:
-    """Check names and push ``tasks`` and ``image_size`` into the sub-configs."""
+    """Check names and push ``tasks``, ``image_size`` and ``camera`` into the sub-configs."""
     for key, kind, known in (("tasks", "task", sorted(TASKS)), ("variants", "variant", list(VARIANTS))):
         for i, name in enumerate(getattr(cfg, key)):
             if name not in known:
                 raise ConfigError(f"{key}.{i}: unknown {kind} {name!r}; known: {', '.join(known)}",
                                   f"{key}.{i}", name, f"one of {', '.join(known)}")  # fmt: skip
-    size = cfg.image_size
+    if cfg.camera not in OBSERVATION_CAMERAS:
+        known = ", ".join(OBSERVATION_CAMERAS)
+        raise ConfigError(f"camera: unknown camera {cfg.camera!r}; known: {known}", "camera", cfg.camera,
+                          f"one of {known}")  # fmt: skip
+    size, camera = cfg.image_size, cfg.camera
     return replace(
         cfg,
-        collect=replace(cfg.collect, tasks=list(cfg.tasks), image_size=size),
-        std=replace(cfg.std, image_size=size),
-        pretrain=replace(cfg.pretrain, image_size=size),
-        eval=replace(cfg.eval, tasks=list(cfg.tasks), image_size=size),
+        collect=replace(cfg.collect, tasks=list(cfg.tasks), image_size=size, camera=camera),
+        std=replace(cfg.std, image_size=size, camera=camera),
+        pretrain=replace(cfg.pretrain, image_size=size, camera=camera),
+        eval=replace(cfg.eval, tasks=list(cfg.tasks), image_size=size, camera=camera),
         learner=replace(cfg.learner, seed=cfg.seed),
         pretrain_learner=replace(cfg.pretrain_learner, seed=cfg.seed),
         bc=replace(cfg.bc, seed=cfg.seed),

@@ -25,6 +25,8 @@ ids (``claim_ids()``), with ``<family>`` common or novel:
     fig5.26/<family>/cliprt-vs-action      language supervision helps
     fig5.26/<family>/cliprt-vs-zero        finetuning on the study's tasks helps
     fig5.26/<family>/cliprt-vs-bc          choosing by language beats a classifier head
+    deviation/<family>/film-vs-cliprt      the film context (not the paper's) beats eq. 5.3's sum
+    deviation/point_to/film-vs-cliprt      the same on point_to, whose target only the instruction names
     baseline/heldout/<variant>-vs-majority   the offline check, for each learned variant
     baseline/<family>/<variant>-vs-random    closed-loop success over the random policy
 """
@@ -40,7 +42,8 @@ from ela.orchestration.cliprt.config import LABELS
 from ela.orchestration.findings import Claim, FindingsReport, Row, baseline_claim, baseline_margin, evaluate
 
 FAMILIES = ("common", "novel")
-LEARNED = ("cliprt", "cliprt_action", "cliprt_passive", "cliprt_zero", "bc")  # rows with baseline margins
+LEARNED = ("cliprt", "cliprt_action", "cliprt_passive", "cliprt_zero", "bc", "cliprt_film")  # with margins
+FUSION_TASK = "point_to"  # the task an additive context cannot solve: three objects, the target named
 RANDOM, MAJORITY = "random", "majority"
 SUCCESS = "success (1/0 per trial, pooled over the family's tasks)"
 STEP = "held-out top-1 step accuracy (1/0 per teleoperated step)"
@@ -63,6 +66,10 @@ ABLATIONS = {  # arm B -> (id part, what CLIP-RT's win over it shows, the paper 
         "common": "not in Fig. 5.26 (its action-as-token model, OpenVLA: 51% vs CLIP-RT 54%)",
         "novel": "not in Fig. 5.26 (its action-as-token model, OpenVLA: 23% vs CLIP-RT 40%)"}),
 }  # fmt: skip
+DEVIATION_REF = (
+    "not in the paper: eq. 5.3 adds f(v) and g(l'), so the instruction adds a vote per action and cannot "
+    "change the image's; the film context scales and shifts f(v) by g(l') (docs/cliprt.md)"
+)
 
 
 # ------------------------------------------------------------------------------- the units
@@ -72,10 +79,11 @@ def trial_outcomes(
     trials: Sequence[Mapping[str, Any]], family: str | None = None
 ) -> dict[tuple[str, int], int]:
     """``{(task, scene seed): success 1/0}`` of a variant's trial records (the evaluator's), those of
-    ``family`` only when given; ValueError on a trial key seen twice."""
+    ``family`` only when given (a family, or ``task:<name>`` for one task); ValueError on a trial key
+    seen twice."""
     out: dict[tuple[str, int], int] = {}
     for i, t in enumerate(trials):
-        if family is not None and t["family"] != family:
+        if family is not None and family != t["family"] and family != f"task:{t['task']}":
             continue
         key = (str(t["task"]), int(t["seed"]))
         if key in out:
@@ -114,6 +122,22 @@ def ablation_claims(family: str) -> list[tuple[Claim, str, str]]:
         claim = Claim(f"fig5.26/{family}/{part}", text, references[family], LABELS["cliprt"], LABELS[other],
                       SUCCESS, 1, "mcnemar")  # fmt: skip
         out.append((claim, "cliprt", other))
+    return out
+
+
+def deviation_claims() -> list[tuple[Claim, str, str, str]]:
+    """The film context against eq. 5.3's sum, each with its arms and its trials (a family, or
+    ``task:point_to`` for that task alone)."""
+    out = []
+    for family in (*FAMILIES, f"task:{FUSION_TASK}"):
+        where = family.split(":")[-1]
+        scope = f"the {where.capitalize()} tasks" if family in FAMILIES else where
+        text = (
+            f"{LABELS['cliprt_film']} beats CLIP-RT on {scope} (the instruction can change the image's vote)"
+        )
+        claim = Claim(f"deviation/{where}/film-vs-cliprt", text, DEVIATION_REF, LABELS["cliprt_film"],
+                      LABELS["cliprt"], SUCCESS, 1, "mcnemar")  # fmt: skip
+        out.append((claim, "cliprt_film", "cliprt", family))
     return out
 
 
@@ -164,7 +188,8 @@ def _success_arms(per_seed: Sequence[Mapping] | None, va: str, vb: str, family: 
         except ValueError as e:
             raise ValueError(f"{family} trials of {va} and {vb}, training seed {s}: {e}") from None
         if not keys:
-            return None, None, f"no {family.capitalize()} task among the study's tasks"
+            what = f"no {family.capitalize()} task" if family in FAMILIES else f"no {family[5:]}"
+            return None, None, f"{what} among the study's tasks"
         arms_a.append(a)
         arms_b.append(b)
     return _pooled(arms_a), _pooled(arms_b), ""
@@ -215,6 +240,9 @@ def cliprt_findings(
         for claim, va, vb in ablation_claims(family):
             a, b, why = _success_arms(per_seed, va, vb, family, reasons)
             report.add(evaluate(claim, a, b, reason=why, **settings))
+    for claim, va, vb, trials in deviation_claims():
+        a, b, why = _success_arms(per_seed, va, vb, trials, reasons)
+        report.add(evaluate(claim, a, b, reason=why, **settings))
     for claim, variant in heldout_claims():
         a, b, why = _heldout_arms(per_seed, variant, majority, reasons)
         report.add(evaluate(claim, a, b, reason=why, **settings))

@@ -16,10 +16,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ela.models.stats import wilson_interval  # noqa: E402
 from ela.orchestration.cliprt.config import LABELS  # noqa: E402
 from ela.sim.tasks import TASKS  # noqa: E402
 
-__all__ = ["LABELS", "log_report", "success_chart", "success_of", "summary_table", "task_order"]
+__all__ = [
+    "LABELS",
+    "log_report",
+    "success_chart",
+    "success_interval",
+    "success_of",
+    "summary_table",
+    "task_order",
+]
 
 
 def task_order(tasks: list[str], lengths: dict[str, float]) -> list[str]:
@@ -32,21 +41,35 @@ def success_of(metrics: dict, task: str) -> float:
     return float(metrics.get(f"success/{TASKS[task].family}/{task}", np.nan))
 
 
+def success_interval(metrics: dict, task: str) -> tuple[float, float]:
+    """The 95% Wilson interval (low, high) of ``task``'s success rate from its trial count
+    (``trials/<task>``); (NaN, NaN) without one."""
+    rate, n = success_of(metrics, task), metrics.get(f"trials/{task}", 0)
+    if not n or np.isnan(rate):
+        return float("nan"), float("nan")
+    interval = wilson_interval(int(round(rate * n)), int(n))
+    return interval.low, interval.high
+
+
 def success_chart(results: dict[str, dict], tasks: list[str]):
-    """A matplotlib figure: success rate (%) per task (x, in the given order), one bar per variant."""
+    """A matplotlib figure: success rate (%) per task (x, in the given order), one bar per variant,
+    with its 95% interval over the task's trials as an error bar."""
     names = list(results)
     width = 0.8 / max(1, len(names))
     x = np.arange(len(tasks))
     fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(tasks) + 2), 3.8))
     for k, name in enumerate(names):
-        values = [100 * success_of(results[name], t) for t in tasks]
-        ax.bar(x + (k - (len(names) - 1) / 2) * width, values, width, label=LABELS.get(name, name))
+        values = np.array([100 * success_of(results[name], t) for t in tasks])
+        low, high = np.array([success_interval(results[name], t) for t in tasks]).T.reshape(2, -1) * 100
+        errors = np.nan_to_num(np.stack([values - low, high - values]), nan=0.0)
+        ax.bar(x + (k - (len(names) - 1) / 2) * width, values, width, label=LABELS.get(name, name),
+               yerr=errors, error_kw={"elinewidth": 0.6, "capsize": 1.5, "alpha": 0.7})  # fmt: skip
     ax.set_xticks(x, [f"{t}\n({TASKS[t].family})" for t in tasks], rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8, ncol=min(5, len(names)))
     ax.grid(axis="y", alpha=0.3)
-    ax.set_title("CLIP-RT ablation: success per task (tasks by average episode length)")
+    ax.set_title("CLIP-RT ablation: success per task, 95% intervals (tasks by average episode length)")
     fig.tight_layout()
     return fig
 

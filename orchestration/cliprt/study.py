@@ -247,7 +247,7 @@ class CliprtStudy(StagedJob):
             checkpoint, done["from"] = base["checkpoint"], base["checkpoint"]
             train, held = self.finetune_samples(demos, std, spec.std and spec.finetune)
             if spec.finetune:
-                model = replace(cfg.model, action_text=spec.action_text)
+                model = replace(cfg.model, action_text=spec.action_text, fusion=spec.fusion)
                 out = self.store.path("checkpoints", f"{self.tag(k)}{name}.pt")
                 if spec.kind == "bc":  # a new head on the pretrained encoders
                     model = replace(model, clip=replace(cfg.model.clip, pretrained=base["backbone"]))

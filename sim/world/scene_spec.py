@@ -40,6 +40,9 @@ CAMERAS = {  # name -> (position m, look-at m, fovy deg); "front" is the viewer 
     "top": ((0.53, 0.0, 1.15), (0.53, 0.0, 0.0), 45.0),
     "side": ((0.53, 0.95, 0.55), (0.53, 0.0, 0.0), 50.0),
 }
+# the cameras an observation can come from: the scene's, and "wrist" on the gripper (the arm's
+# "arm/wrist", sim/world/assets/arm.xml), which sees the target from the hand as LIBERO's wrist view does
+OBSERVATION_CAMERAS = {**{name: name for name in CAMERAS}, "wrist": "arm/wrist"}  # name -> model camera
 CAMERA_JITTER = (0.01, 1.0)  # (m of position, deg of look direction) standard deviations
 
 

@@ -17,6 +17,7 @@ from ela.models.cliprt.loss import contrastive_imitation_loss, format_prompt
 from ela.models.cliprt.model import (
     CLIPRT,
     CLIPRTConfig,
+    cliprt_from_checkpoint,
     load_cliprt,
     read_cliprt,
     save_cliprt,
@@ -74,6 +75,36 @@ def test_context_is_image_plus_prompted_instruction(model: CLIPRT):
     torch.testing.assert_close(
         actions, model.clip.encode_text(model.tokenizer(["move arm left", "open gripper"]))
     )
+
+
+@torch.no_grad()
+def test_film_context_starts_as_eq_5_3_and_lets_the_instruction_change_the_image_vote(
+    model: CLIPRT, tmp_path: Path
+):
+    path = save_cliprt(model, tmp_path / "add.pt", ACTIONS)
+    film = cliprt_from_checkpoint(CLIPRTConfig(clip=ClipConfig(image_size=SIZE), fusion="film"), path)
+    images, texts = _images(2), ["point at the red mug", "point at the blue can"]
+    for text in texts:  # the film layer starts at zero: the checkpoint's eq. 5.3 policy exactly
+        torch.testing.assert_close(
+            film.encode_context(images, [text] * 2), model.encode_context(images, [text] * 2)
+        )
+    torch.nn.init.normal_(film.film.weight, std=0.5)  # as if trained
+
+    def image_vote(m: CLIPRT, text: str) -> torch.Tensor:  # how the two images' contexts differ
+        context = m.encode_context(images, [text] * 2)
+        return context[0] - context[1]
+
+    # eq. 5.3: the instruction adds the same vector to every image's context, so it cannot change
+    # what telling the images apart votes for; the film context can
+    torch.testing.assert_close(image_vote(model, texts[0]), image_vote(model, texts[1]))
+    assert not torch.allclose(image_vote(film, texts[0]), image_vote(film, texts[1]), atol=1e-3)
+    saved = save_cliprt(film, tmp_path / "film.pt", ACTIONS)
+    again = cliprt_from_checkpoint(CLIPRTConfig(clip=ClipConfig(image_size=SIZE), fusion="film"), saved)
+    assert state_hash(again) == state_hash(film)
+    with pytest.raises(ValueError, match="trained with fusion='film', but CLIPRTConfig.fusion='add'"):
+        cliprt_from_checkpoint(CLIPRTConfig(clip=ClipConfig(image_size=SIZE)), saved)
+    with pytest.raises(ValueError, match=r"CLIPRTConfig.fusion='cross': expected one of \['add', 'film'\]"):
+        CLIPRT(CLIPRTConfig(clip=ClipConfig(image_size=SIZE), fusion="cross"))
 
 
 @torch.no_grad()

@@ -24,6 +24,7 @@ from ela.models.stats import (
     unpaired_bootstrap,
     unpaired_permutation_test,
     verdict,
+    wilson_interval,
 )
 
 # Monte Carlo tolerance on interval ends: over 20 seeds both implementations' ends vary by a standard
@@ -123,6 +124,17 @@ def test_mcnemar_equals_binomtest(seed):
     assert result.wins == np.sum(a & ~b) and result.losses == np.sum(~a & b)
     assert result.ties == np.sum(a == b)
     assert result.p_value == stats.binomtest(result.wins, result.wins + result.losses).pvalue
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 20), (1, 20), (7, 20), (20, 20), (3, 160)])
+def test_wilson_interval_equals_scipy(k, n):
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    got = wilson_interval(k, n)
+    assert got.point == k / n
+    assert got.low == pytest.approx(ci.low, abs=1e-12) and got.high == pytest.approx(ci.high, abs=1e-12)
+    assert got.low <= got.point <= got.high and got.high > got.low  # a width at 0 and n too
+    with pytest.raises(ValueError, match="21 of 20"):
+        wilson_interval(21, 20)
 
 
 def test_sign_test_equals_binomtest():

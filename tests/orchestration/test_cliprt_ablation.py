@@ -18,7 +18,7 @@ from ela.orchestration.cliprt.findings import (
     paired_trials,
     trial_outcomes,
 )
-from ela.orchestration.cliprt.report import success_chart, summary_table, task_order
+from ela.orchestration.cliprt.report import success_chart, success_interval, summary_table, task_order
 from ela.orchestration.cliprt_ablation import VARIANTS, main, parse
 from ela.platform.config import ConfigError
 from ela.platform.provenance import git_commit
@@ -36,6 +36,10 @@ def test_presets_load_and_tasks_reach_every_stage():
     default = parse(["preset=default"])
     assert len(default.tasks) == 14 and default.eval.trials >= 20  # issue 15: >= 20 trials per task
     assert parse(["preset=smoke", "seeds=3"]).seeds == 3
+    top = parse(["preset=smoke", "camera=top"])  # one camera for every stage's observations
+    assert top.collect.camera == top.std.camera == top.pretrain.camera == top.eval.camera == "top"
+    with pytest.raises(ConfigError, match="camera: unknown camera 'hand'; known: front, top, side, wrist"):
+        parse(["preset=smoke", "camera=hand"])
     with pytest.raises(ConfigError, match="seeds=0: expected an integer >= 1"):
         parse(["preset=smoke", "seeds=0"])
     paper = parse(["preset=paper"])
@@ -52,7 +56,7 @@ def test_report_orders_tasks_by_episode_length_and_tabulates():
     ]  # fmt: skip
     results = {
         "cliprt": {"success/common/point_to": 0.5, "success/novel/open_drawer": 0.1, "success/common": 0.5,
-                   "success/novel": 0.1, "heldout/accuracy": 0.25, "control_hz": 9.0},
+                   "success/novel": 0.1, "heldout/accuracy": 0.25, "control_hz": 9.0, "trials/point_to": 20},
         "bc": {"success/common/point_to": 0.2, "control_hz": 11.0},
     }  # fmt: skip
     table = summary_table(results, ["point_to", "open_drawer"]).splitlines()
@@ -62,6 +66,12 @@ def test_report_orders_tasks_by_episode_length_and_tabulates():
     fig = success_chart(results, ["point_to", "open_drawer"])
     heights = sorted(round(p.get_height(), 6) for p in fig.axes[0].patches if np.isfinite(p.get_height()))
     assert heights == [10.0, 20.0, 50.0]
+    low, high = success_interval(results["cliprt"], "point_to")  # 10 of 20 trials: Wilson [0.30, 0.70]
+    assert low == pytest.approx(0.299, abs=1e-3) and high == pytest.approx(0.701, abs=1e-3)
+    assert np.isnan(success_interval(results["bc"], "point_to")[0])  # no trial count, no interval
+    bars = [c for c in fig.axes[0].containers if getattr(c, "errorbar", None) is not None]
+    segments = bars[0].errorbar.lines[2][0].get_segments()  # CLIP-RT's error bars, one per task
+    assert segments[0][0][1] == pytest.approx(100 * low) and segments[0][1][1] == pytest.approx(100 * high)
 
 
 def _trials(successes: dict[str, list[int]]) -> list[dict]:
@@ -103,7 +113,8 @@ def test_the_findings_give_every_claim_its_row_from_constructed_results():
         assert {f"baseline/{family}/{v}-vs-random" for v in LEARNED} <= set(ids)
     assert {f"baseline/heldout/{v}-vs-majority" for v in LEARNED} <= set(ids) and len(ids) == len(
         set(ids)
-    ) == 23
+    ) == 29
+    assert {f"deviation/{scope}/film-vs-cliprt" for scope in ("common", "novel", "point_to")} <= set(ids)
     majority = [0, 1] * 20
     report = cliprt_findings([_seed(20, 20)], majority, n_resamples=2000)
     rows = {r.claim.id: r for r in report.rows}
@@ -115,6 +126,9 @@ def test_the_findings_give_every_claim_its_row_from_constructed_results():
     assert rows["baseline/heldout/cliprt-vs-majority"].finding.effect == 0.5
     assert rows["baseline/heldout/bc-vs-majority"].verdict == "contradicted"  # 0 vs the majority's 50%
     assert rows["baseline/common/cliprt_zero-vs-random"].verdict == "inconclusive"  # both fail everywhere
+    film = rows["deviation/point_to/film-vs-cliprt"]  # point_to's trials alone: the film arm fails them
+    assert film.finding.n == 20 and film.finding.effect == -1.0 and film.verdict == "contradicted"
+    assert rows["deviation/common/film-vs-cliprt"].finding.n == 40
     # two training seeds pool by the two-level bootstrap, on the same units
     pooled = {
         r.claim.id: r for r in cliprt_findings([_seed(20, 20), _seed(20, 15)], majority, n_resamples=500).rows

@@ -72,6 +72,25 @@ def test_observation_layout(env):
     assert env.observation_space["rgb"].contains(obs["rgb"])
 
 
+def test_wrist_camera_moves_with_the_gripper_and_unknown_cameras_are_named():
+    e = TabletopEnv(task="pick_up", image_size=48, camera="wrist")
+    try:
+        obs, _ = e.reset(seed=2)
+        front = e.scene.render("front")[0]
+        assert obs["rgb"].shape == (48, 48, 3) and not np.array_equal(obs["rgb"], front)
+        cam = e.scene.model.camera("arm/wrist").id
+        before = e.scene.data.cam_xpos[cam].copy()
+        moved, *_ = e.step(e.vocab.find("z", -0.05).id)  # 5 cm down
+        assert np.linalg.norm(e.scene.data.cam_xpos[cam] - before) > 0.02  # it rides on the gripper
+        assert not np.array_equal(moved["rgb"], obs["rgb"])
+    finally:
+        e.close()
+    with pytest.raises(
+        ValueError, match=r"camera='hand': expected one of \['front', 'top', 'side', 'wrist'\]"
+    ):
+        TabletopEnv(task="pick_up", camera="hand")
+
+
 def test_depth_observation():
     e = TabletopEnv(task="point_to", image_size=48, depth=True)
     obs, _ = e.reset(seed=2)

@@ -52,7 +52,7 @@ def test_an_episode_mcap_has_the_arm_objects_poses_calibrations_and_metadata(tmp
         "scene": ("foxglove.SceneUpdate", "protobuf"),
         "joints": ("foxglove.JointStates", "protobuf"),
     }
-    for camera in ("front", "top", "side"):
+    for camera in ("front", "top", "side", "arm_wrist"):  # the wrist camera rides on the gripper
         assert schemas[f"calibration_{camera}"].name == "foxglove.CameraCalibration"
     assert (schemas["frame"].name, schemas["frame"].encoding) == ("foxglove.CompressedImage", "jsonschema")
     assert schemas["joint_state"].name == "ela.joint_state" and schemas["episode"].name == "ela.episode"

@@ -20,7 +20,7 @@ from ela.workers.cliprt.learner import (
     build_model,
     train_cliprt,
 )
-from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, split_heldout
+from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, majority_correct, split_heldout
 
 TEXTS = ["move arm left", "move arm right", "move arm up", "move arm down"]
 DELTAS = [(0, 0.05, 0), (0, -0.05, 0), (0, 0, 0.05), (0, 0, -0.05)]  # m
@@ -59,6 +59,7 @@ def colour_task(n: int, seed: int) -> list[dict]:
                 "supervision": text,
                 "action_id": a,
                 "episode": i // 8,
+                "task": "push",
             }
         )
     return out
@@ -78,6 +79,42 @@ def test_plain_learner_lowers_loss_and_beats_chance():
     assert second["loss"] < first["loss"]
     assert second["steps"] == 20
     assert learner.evaluate(held, TEXTS, [0, 1, 2, 3])["heldout_accuracy"] > 0.5  # chance is 0.25
+
+
+def test_schedule_warms_up_then_follows_a_cosine_to_its_final_share():
+    model = CLIPRT(tiny_cfg())
+    cfg = LearnerConfig(epochs=2, batch_size=16, lr=1e-3, warmup_steps=4, final_lr_ratio=0.1)
+    learner = CliprtLearner(model, cfg)
+    learner.fit_epoch(colour_task(160, 0), 0)
+    assert learner.total_steps == 20  # 2 epochs of 10 full batches
+    factors = [learner.lr_factor(step) for step in range(20)]
+    assert factors[:4] == [0.25, 0.5, 0.75, 1.0]  # linear warmup
+    assert factors[4] == 1.0 and factors[-1] == pytest.approx(0.1)  # the cosine from the peak to 10%
+    assert all(a >= b for a, b in zip(factors[3:-1], factors[4:], strict=True))  # never rises after warmup
+    assert learner.lr_at(19) == pytest.approx(1e-4)
+    constant = CliprtLearner(model, LearnerConfig(epochs=2, batch_size=16, schedule="constant"))
+    constant.total_steps = 20
+    assert [constant.lr_factor(s) for s in (0, 10, 19)] == [1.0, 1.0, 1.0]
+    with pytest.raises(ValueError, match=r"LearnerConfig.schedule='linear': expected one of"):
+        CliprtLearner(model, LearnerConfig(schedule="linear"))
+
+
+def test_logit_scale_and_bias_move_at_their_own_rate():
+    """At the weights' 1e-4 the sigmoid's scale and bias barely move; at logit_lr they can."""
+    data = colour_task(96, 0)
+    moved = {}
+    for logit_lr in (0.0, 1e-2):
+        torch.manual_seed(0)
+        model = CLIPRT(tiny_cfg())
+        learner = CliprtLearner(
+            model, LearnerConfig(batch_size=16, lr=1e-4, logit_lr=logit_lr, schedule="constant")
+        )
+        before = (model.logit_scale.item(), model.logit_bias.item())
+        learner.fit_epoch(data, 0)  # 6 steps
+        groups = {round(g["lr"], 8) for g in learner.optimizer.param_groups}
+        assert groups == ({1e-4} if logit_lr == 0 else {1e-4, 1e-2})
+        moved[logit_lr] = abs(model.logit_bias.item() - before[1])
+    assert moved[0.0] < 1e-3 < 0.03 < moved[1e-2]  # Adam moves a parameter by about its lr per step
 
 
 def test_nan_loss_raises_before_the_step_and_leaves_weights():
@@ -130,6 +167,8 @@ def test_one_worker_learns_in_a_task_then_a_nan_resume_keeps_the_last_good(ray_l
     assert [h["epoch"] for h in result.history] == [1, 2]
     assert result.history[1]["loss"] < result.history[0]["loss"]
     assert result.metrics["heldout_accuracy"] > 0.5 and result.metrics["heldout_steps"] == 40  # chance 0.25
+    majority = float(majority_correct(data, held).mean())  # the offline check's baseline, every epoch
+    assert [h["heldout_majority"] for h in result.history] == [majority, majority] and 0 < majority < 0.5
     assert result.checkpoint == str(out) and out.is_file()
     assert state_hash(load_cliprt(out)) == result.rank_hashes[0]
     assert read_cliprt(out).vocabulary == VOCAB.records()  # the policy's actions travel with it
@@ -222,14 +261,14 @@ def test_ray_train_two_workers_start_from_an_init_checkpoint_end_identical(ray_l
     """Both replicas load the checkpoint (scale 23, bias -3.5, not a fresh model's 10 / -10), train on
     their halves of each global batch, and end with the same weights."""
     path = pretrained_checkpoint(tmp_path / "pretrain.pt")
-    cfg = LearnerConfig(epochs=1, lr=1e-3, batch_size=16, num_workers=2, storage_path=str(tmp_path / "ray"),
-                        name="two", init_checkpoint=str(path))  # fmt: skip
+    cfg = LearnerConfig(epochs=1, lr=1e-3, logit_lr=0.0, batch_size=16, num_workers=2, name="two",
+                        storage_path=str(tmp_path / "ray"), init_checkpoint=str(path))  # fmt: skip
     result = train_cliprt(colour_task(64, 0), VOCAB, tiny_cfg(), cfg, heldout=colour_task(8, 1))
     assert len(result.rank_hashes) == 2 and result.rank_hashes[0] == result.rank_hashes[1]
     assert state_hash(load_cliprt(result.checkpoint)) == result.rank_hashes[0]
     assert result.metrics["heldout_steps"] == 8  # both replicas' shares counted
     assert result.history[0]["steps"] == 4  # 64 samples / global batch 16
-    # 4 AdamW steps of 1e-3 move the log-scale and the bias by at most 0.004 each
+    # 4 AdamW steps of 1e-3 (logit_lr=0: the weights' rate) move the log-scale and the bias by 0.004
     assert result.history[0]["logit_scale"] == pytest.approx(23.0, rel=0.01)
     assert result.history[0]["logit_bias"] == pytest.approx(-3.5, abs=0.01)
     assert torch.load(result.checkpoint, weights_only=True)["extra"]["learner"]["init_checkpoint"] == str(

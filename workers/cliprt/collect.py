@@ -54,6 +54,7 @@ class CollectConfig:
     # base seed; episode e of task t is drawn with seed + 1000 * (t's TASKS position) + e
     seed: int = at_least(0, default=0)
     image_size: int = at_least(1, default=128)  # px, square observations
+    camera: str = "front"  # the camera the observations come from (sim/world/scene_spec.py CAMERAS)
     translator: str = "rules"  # "rules" (offline) or "llm" (OpenAI-compatible endpoint, see llm_translate)
     llm: LLMTranslatorConfig = field(default_factory=LLMTranslatorConfig)  # the endpoint when translator=llm
     paraphrase: bool = False  # say a sampled paraphrase of each supervision instead of its canonical text
@@ -208,6 +209,7 @@ class Collector:
                     task=task,
                     image_size=self.cfg.image_size,
                     recorder=recorder,
+                    camera=self.cfg.camera,
                     run_id=self.store.run_id,
                     worker=f"collect{index}",
                 )

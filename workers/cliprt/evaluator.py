@@ -40,6 +40,7 @@ class EvalConfig:
     seed: int = at_least(0, default=100_000)
     # px, the observation side (the policy resizes to its own input)
     image_size: int = at_least(1, default=128)
+    camera: str = "front"  # the camera the policy sees (the one its training data came from)
     max_steps: int = at_least(0, default=0)  # step limit per trial; 0 = the task's own max_steps
     actors: int = at_least(1, default=2)  # evaluator actors running trials in parallel
     cpus_per_actor: float = at_least(0, default=1.0)  # CPUs each actor reserves
@@ -122,6 +123,7 @@ class SimEvaluator:
             env_cfg = EnvConfig(
                 task=task,
                 image_size=self.cfg.image_size,
+                camera=self.cfg.camera,
                 max_steps=self.cfg.max_steps or None,
                 role="eval",
                 frame_every=self.cfg.frame_every,
@@ -190,7 +192,7 @@ class SimEvaluator:
 def summarize(results: list[dict], tasks: list[str]) -> dict[str, float]:
     """Metrics of a set of trials: ``success/<family>/<task>`` (rate in [0, 1]), ``success/common``
     and ``success/novel`` (mean over the evaluated tasks of that family), ``success/all``,
-    ``steps/<task>`` (mean steps), ``control_hz`` (mean over trials) and ``trials``."""
+    ``steps/<task>`` (mean steps), ``trials/<task>``, ``control_hz`` (mean over trials) and ``trials``."""
     metrics: dict[str, float] = {}
     per_family: dict[str, list[float]] = {}
     for task in tasks:
@@ -201,6 +203,7 @@ def summarize(results: list[dict], tasks: list[str]) -> dict[str, float]:
         rate = float(np.mean([r["success"] for r in mine]))
         metrics[f"success/{family}/{task}"] = rate
         metrics[f"steps/{task}"] = float(np.mean([r["steps"] for r in mine]))
+        metrics[f"trials/{task}"] = float(len(mine))
         per_family.setdefault(family, []).append(rate)
     for family, rates in per_family.items():
         metrics[f"success/{family}"] = float(np.mean(rates))

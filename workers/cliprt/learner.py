@@ -16,6 +16,7 @@ pretraining), its logit scale and bias included.
 from __future__ import annotations
 
 import contextlib
+import math
 import shutil
 import tempfile
 import uuid
@@ -41,7 +42,14 @@ from ela.platform.cluster import connect
 from ela.platform.home import ela_home
 from ela.platform.store import atomic_file
 from ela.sim.cliprt.actions import Vocabulary
-from ela.workers.cliprt.samples import ImageLoader, as_samples, check_samples, collate, split_heldout
+from ela.workers.cliprt.samples import (
+    ImageLoader,
+    as_samples,
+    check_samples,
+    collate,
+    majority_correct,
+    split_heldout,
+)
 
 CHECKPOINT_FILE = "cliprt.pt"  # the model inside each Ray Train checkpoint directory
 OPTIMIZER_FILE = "optimizer.pt"  # optimizer state and epoch, for a resumed run
@@ -51,8 +59,16 @@ OPTIMIZER_FILE = "optimizer.pt"  # optimizer state and epoch, for a resumed run
 class LearnerConfig:
     epochs: int = at_least(1, default=5)  # passes over the training samples
     batch_size: int = at_least(1, default=32)  # global mini-batch M of eq. 5.4, split evenly over the workers
-    lr: float = above(0, default=1e-4)  # AdamW learning rate (constant after warmup)
+    lr: float = above(0, default=1e-4)  # AdamW peak learning rate of the weights
+    # learning rate of the logit scale and bias of eq. 5.4, on the same schedule (0 = lr): at 1e-4, Adam
+    # moves them by about 0.05 over 450 steps, so they would stay at their init
+    logit_lr: float = at_least(0, default=1e-2)
     warmup_steps: int = at_least(0, default=0)  # linear warmup from 0, in optimizer steps
+    # after warmup: "cosine" (down to final_lr_ratio of the peak at the last step) or "constant"
+    schedule: str = "cosine"
+    final_lr_ratio: float = between(
+        0, 1, default=0.1
+    )  # the cosine's last learning rate, as a share of the peak
     # AdamW weight decay on matrices (not on norms, biases, scale)
     weight_decay: float = at_least(0, default=0.1)
     max_grad_norm: float = at_least(0, default=1.0)  # gradient clipping (0 = off)
@@ -85,13 +101,32 @@ def build_model(model_cfg: CLIPRTConfig, cfg: LearnerConfig) -> CLIPRT:
     return CLIPRT(model_cfg)
 
 
-def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
-    decay, no_decay = [], []
+SCHEDULES = ("cosine", "constant")  # LearnerConfig.schedule
+
+
+def check_learner_config(cfg: LearnerConfig) -> None:
+    """Raise ValueError naming the field when ``cfg`` holds a value the learner cannot use."""
+    if cfg.schedule not in SCHEDULES:
+        raise ValueError(f"LearnerConfig.schedule={cfg.schedule!r}: expected one of {list(SCHEDULES)}")
+
+
+def _param_groups(model: torch.nn.Module, cfg: LearnerConfig) -> list[dict]:
+    """AdamW's groups: matrices with weight decay; norms, biases and embeddings without; the logit
+    scale and bias without, at ``cfg.logit_lr`` (each group's ``role`` says which rate it follows)."""
+    decay, no_decay, logit = [], [], []
     for name, param in model.named_parameters():
         if param.requires_grad:
-            plain = param.ndim < 2 or "embedding" in name or "logit" in name
-            (no_decay if plain else decay).append(param)
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+            if "logit_scale" in name or "logit_bias" in name:
+                logit.append(param)
+            else:
+                plain = param.ndim < 2 or "embedding" in name
+                (no_decay if plain else decay).append(param)
+    groups = [
+        {"params": decay, "weight_decay": cfg.weight_decay, "role": "weights"},
+        {"params": no_decay, "weight_decay": 0.0, "role": "weights"},
+        {"params": logit, "weight_decay": 0.0, "role": "logit"},
+    ]
+    return [g for g in groups if g["params"]]
 
 
 class NonFiniteLoss(RuntimeError):
@@ -122,19 +157,33 @@ class CliprtLearner:
         self.model, self.cfg, self.rank, self.world = model, cfg, rank, world
         self.train_module = train_module or model
         self.all_reduce = all_reduce or (lambda t: t)
+        check_learner_config(cfg)
         self.optimizer = torch.optim.AdamW(
-            _param_groups(model, cfg.weight_decay),
+            _param_groups(model, cfg),
             lr=cfg.lr,
             betas=(0.9, 0.98),
             fused=model.device.type in ("cpu", "cuda"),
         )
         self.step = 0
+        self.total_steps = (
+            0  # optimizer steps of the whole run, set by the first fit_epoch (the cosine's end)
+        )
         self.load = ImageLoader()
 
+    def lr_factor(self, step: int) -> float:
+        """The share of the peak learning rate at optimizer step ``step``: a linear warmup over
+        ``warmup_steps``, then constant, or a cosine from 1 to ``final_lr_ratio`` at the run's last step."""
+        cfg, warm = self.cfg, self.cfg.warmup_steps
+        if warm and step < warm:
+            return (step + 1) / warm
+        if cfg.schedule == "constant" or self.total_steps <= warm + 1:
+            return 1.0
+        progress = min(1.0, (step - warm) / (self.total_steps - warm - 1))
+        return cfg.final_lr_ratio + (1 - cfg.final_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
+
     def lr_at(self, step: int) -> float:
-        """Learning rate at optimizer step ``step``: linear warmup, then constant."""
-        warm = self.cfg.warmup_steps
-        return self.cfg.lr * min(1.0, (step + 1) / warm) if warm else self.cfg.lr
+        """The weights' learning rate at optimizer step ``step`` (``lr`` times :meth:`lr_factor`)."""
+        return self.cfg.lr * self.lr_factor(step)
 
     def train_step(self, batch: dict[str, Any], epoch: int) -> float:
         """One optimizer step on this replica's part of a mini-batch; returns the mean loss of all.
@@ -144,7 +193,8 @@ class CliprtLearner:
         """
         self.train_module.train()
         for group in self.optimizer.param_groups:
-            group["lr"] = self.lr_at(self.step)
+            peak = (self.cfg.logit_lr or self.cfg.lr) if group.get("role") == "logit" else self.cfg.lr
+            group["lr"] = peak * self.lr_factor(self.step)  # this config's rates, on a resume too
         loss = self.train_module(*self.model.batch_inputs(batch))
         value = loss.detach().float().cpu()
         stats = self.all_reduce(
@@ -177,6 +227,7 @@ class CliprtLearner:
         """One pass over ``samples`` (full batches only); returns ``{"loss", "lr", "steps"}``."""
         if len(samples) < self.world:
             raise ValueError(f"training set: {len(samples)} samples, expected at least {self.world}")
+        self.total_steps = self.total_steps or self.cfg.epochs * len(self.batches(len(samples), 0))
         losses = [
             self.train_step(collate([samples[i] for i in idx], self.load), epoch)
             for idx in self.batches(len(samples), epoch)
@@ -394,6 +445,7 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
     samples, heldout = ray.get(config["train_ref"]), ray.get(config["heldout_ref"])
     actions = config["actions"]
     texts, ids = [a["text"] for a in actions], [a["id"] for a in actions]
+    majority = heldout_majority(samples, heldout)
     last_good = (_cpu_copy(model), {"epoch": start})
     stopped = ""
     for epoch in range(start, cfg.epochs):
@@ -407,6 +459,8 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
         )
         if heldout:
             metrics.update(learner.evaluate(heldout, texts, ids))
+            if majority is not None:  # the offline check's baseline beside it, on every epoch's curve
+                metrics["heldout_majority"] = majority
         history.append(metrics)
         if epoch + 1 == cfg.epochs:
             metrics = {**metrics, "rank_hashes": _gather_hashes(model, world), "stopped": ""}
@@ -416,6 +470,14 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
         model.load_state_dict(last_good[0])
         metrics = {**last_good[1], "stopped": stopped, "rank_hashes": _gather_hashes(model, world)}
         _report(session, model, learner, metrics, history, actions)
+
+
+def heldout_majority(train: list[dict], heldout: list[dict]) -> float | None:
+    """The held-out accuracy of each task's most frequent training action (the reference baseline of
+    the offline check), or None when there are no held-out steps or a sample has no ``task``."""
+    if not heldout or any("task" not in s for s in (*train, *heldout)):
+        return None
+    return float(majority_correct(train, heldout).mean())
 
 
 def _train_task(config: dict, run_dir: str, keep: int, device: str) -> tuple[dict, str | None]:

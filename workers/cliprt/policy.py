@@ -73,7 +73,7 @@ class Policy:
         image = np.asarray(image)
         if image.ndim != 3:
             raise ValueError(f"image: expected one uint8 [H, W, 3] frame, got shape {image.shape}")
-        context = self.model.encode_image(image[None]) + self._instruction_embedding()
+        context = self.model.fuse(self.model.encode_image(image[None]), self._instruction_embedding())
         logits = self.model.similarity(context, self._action_embeddings())[0]
         return logits.float().cpu().numpy()
 

@@ -42,6 +42,7 @@ class PretrainDataConfig:
     exploratory_episodes: int = at_least(0, default=4)  # random-action episodes per task
     exploratory_steps: int = at_least(1, default=10)  # random vocabulary actions per exploratory episode
     image_size: int = at_least(1, default=128)  # px, square RGB observations (the CLIP input side)
+    camera: str = "front"  # the camera the observations come from (sim/world/scene_spec.py CAMERAS)
     # episode e of task k starts from scene seed seed + 1000 * k + e; 500 keeps clear of the in-domain
     # collection (workers/cliprt/collect.py: 0 + 1000 * k + e) and of the evaluation seeds (100000 + i)
     seed: int = 500
@@ -116,7 +117,7 @@ def task_samples(task: str, cfg: PretrainDataConfig) -> list[dict]:
 
     check_pretrain_tasks([task])
     k = COMMON_TASKS.index(task)
-    env = TabletopEnv(task=task, image_size=cfg.image_size)
+    env = TabletopEnv(task=task, image_size=cfg.image_size, camera=cfg.camera)
     samples = []
     try:
         plan = [("scripted", e) for e in range(cfg.scripted_episodes)]

@@ -43,6 +43,7 @@ class StdRunConfig:
 
     std: StdConfig = field(default_factory=StdConfig)  # how each demonstration is augmented (3 trajectories)
     image_size: int = at_least(1, default=128)  # px, square observations (match the demonstrations' npz)
+    camera: str = "front"  # the camera the observations come from (match the demonstrations')
     actors: int = at_least(1, default=2)  # StdWorker actors
     only_success: bool = True  # augment successful demonstrations only (the paper augments what worked)
     hub: str | None = None  # zenoh endpoint of the driver's bus for progress telemetry; None = no telemetry
@@ -58,7 +59,7 @@ class StdWorker:
 
     def env(self, task: str) -> TabletopEnv:
         if task not in self.envs:
-            self.envs[task] = TabletopEnv(task=task, image_size=self.cfg.image_size)
+            self.envs[task] = TabletopEnv(task=task, image_size=self.cfg.image_size, camera=self.cfg.camera)
         return self.envs[task]
 
     def augment(self, index: int, record: dict) -> dict:

@@ -1,15 +1,19 @@
 # The embedded study on one laptop: all 14 tasks, scripted teleoperation + STD, a tiny CLIP pretrained
 # on the sim's image-caption pairs (ela pretrain-clip builds and caches it). 20 trials per task (§5.5
 # runs 10), the same scene seeds for every variant and the random baseline, so that the findings pair
-# 160 Common and 120 Novel trials per claim (48.5 min measured with the CLIP cached, docs/cliprt.md).
+# 160 Common and 120 Novel trials per claim (docs/cliprt.md has its cost).
 tasks: [point_to, pick_up, push_to, place_on, move_onto, slide_to, knock_over, flip,
         hide_under_cup, pour_into_bowl, stamp_next_to, close_laptop, open_drawer, open_trash_can]
 image_size: 96
+# the wrist camera: on the probe of docs/cliprt.md a policy reads the action from it far better than
+# from the front view (held-out top-1 26.8% vs 18.0% for the majority action; front: below it)
+camera: wrist
 model: {clip: {pretrained: ela-sim}}  # the sim-pretrained tiny CLIP (resolved to its cached file)
 collect: {episodes: 5, actors: 2}
 std: {actors: 2, std: {trajectories: 2, attempts: 2}}
 pretrain: {scripted_episodes: 4, exploratory_episodes: 4, exploratory_steps: 10}
-pretrain_learner: {epochs: 3, batch_size: 32}
-learner: {epochs: 3, batch_size: 32}
+# cosine schedule after warm-up, the logit scale and bias at their own rate (learner.logit_lr)
+pretrain_learner: {epochs: 6, batch_size: 32, lr: 3.0e-4, warmup_steps: 40}
+learner: {epochs: 8, batch_size: 32, lr: 3.0e-4, warmup_steps: 40}
 bc: {epochs: 3, batch_size: 32}
 eval: {trials: 20, actors: 2, frame_every: 0}

@@ -58,6 +58,8 @@
                   <body name="gripper" pos="0 0 0.0823" gravcomp="1">
                     <geom class="gripper" name="palm" size="0.02 0.066 0.02" pos="0 0 0.02" mass="0.3"/>
                     <site name="tcp" pos="0 0 0.085" size="0.006" rgba="1 0.2 0.2 1" group="2"/>
+                    <!-- the wrist view: beside the palm, looking along the fingers (the approach axis) -->
+                    <camera name="wrist" pos="0.07 0 -0.02" quat="0 1 0 0" fovy="80"/>
                     <body name="finger_left" pos="0 0 0.04" gravcomp="1">
                       <joint name="finger_left" class="gripper" axis="0 1 0"/>
                       <geom class="gripper" name="pad_left" size="0.012 0.006 0.03" pos="0 0.008 0.03" mass="0.05"/>
