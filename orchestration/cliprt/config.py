@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from ela.models.cliprt.bc import BCTrainConfig
-from ela.models.cliprt.model import CLIPRTConfig
+from ela.models.cliprt.model import CLIPRTConfig, check_config
 from ela.orchestration.job import JobConfig, load_job_config
 from ela.platform.checks import at_least, non_empty
 from ela.platform.config import ConfigError
@@ -16,7 +16,7 @@ from ela.sim.tasks import TASKS
 from ela.sim.world.scene_spec import OBSERVATION_CAMERAS
 from ela.workers.cliprt.collect import CollectConfig
 from ela.workers.cliprt.evaluator import EvalConfig
-from ela.workers.cliprt.learner import LearnerConfig
+from ela.workers.cliprt.learner import LearnerConfig, check_learner_config
 from ela.workers.cliprt.pretrain_data import PretrainDataConfig
 from ela.workers.cliprt.std import StdRunConfig
 
@@ -136,6 +136,9 @@ def resolve(cfg: CliprtAblationConfig) -> CliprtAblationConfig:
         known = ", ".join(OBSERVATION_CAMERAS)
         raise ConfigError(f"camera: unknown camera {cfg.camera!r}; known: {known}", "camera", cfg.camera,
                           f"one of {known}")  # fmt: skip
+    check_config(cfg.model)  # action text and fusion, before any stage runs
+    for learner in (cfg.learner, cfg.pretrain_learner):
+        check_learner_config(learner)
     size, camera = cfg.image_size, cfg.camera
     return replace(
         cfg,

@@ -140,8 +140,15 @@ class CliprtStudy(StagedJob):
         index = self.cfg.dataset
         if not index:
             index, _ = collect_dataset(self.cfg.collect, self.store)
-        samples = load_dataset(index, images="ref")  # a record pointing at missing episodes raises here
         records = read_index(index)
+        for r in records:  # the policy is evaluated from cfg.camera: its demonstrations must be too
+            if r.get("camera", "front") != self.cfg.camera:
+                raise ValueError(
+                    f"dataset={index}: episode {r['episode']} ({r['task']}) was recorded from camera "
+                    f"{r.get('camera', 'front')!r}, but this study's camera={self.cfg.camera!r}; collect "
+                    f"with camera={self.cfg.camera} or set camera={r.get('camera', 'front')}"
+                )
+        samples = load_dataset(index, images="ref")  # a record pointing at missing episodes raises here
         lengths: dict[str, list[int]] = {}
         for r in records:
             lengths.setdefault(r["task"], []).append(int(r["steps"]))

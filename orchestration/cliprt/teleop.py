@@ -167,7 +167,9 @@ class Session:
     def save(self) -> dict:
         npz = self.out / f"{self.name}.npz"
         npz.write_bytes(episode_npz(self.episode.steps, self.env.cfg.image_size))
-        record = episode_record(self.episode, self.episode_id, f"{self.name}.mcap", npz.name, "teleop")
+        record = episode_record(
+            self.episode, self.episode_id, f"{self.name}.mcap", npz.name, "teleop", self.env.cfg.camera
+        )
         with open(self.out / "index.jsonl", "a") as f:
             f.write(json.dumps(record, ensure_ascii=False) + "\n")
         return record

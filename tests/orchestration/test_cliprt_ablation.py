@@ -40,6 +40,10 @@ def test_presets_load_and_tasks_reach_every_stage():
     assert top.collect.camera == top.std.camera == top.pretrain.camera == top.eval.camera == "top"
     with pytest.raises(ConfigError, match="camera: unknown camera 'hand'; known: front, top, side, wrist"):
         parse(["preset=smoke", "camera=hand"])
+    with pytest.raises(ValueError, match=r"CLIPRTConfig.fusion='cross': expected one of"):
+        parse(["preset=smoke", "model.fusion=cross"])
+    with pytest.raises(ValueError, match=r"LearnerConfig.schedule='linear': expected one of"):
+        parse(["preset=smoke", "learner.schedule=linear"])
     with pytest.raises(ConfigError, match="seeds=0: expected an integer >= 1"):
         parse(["preset=smoke", "seeds=0"])
     paper = parse(["preset=paper"])
@@ -182,10 +186,14 @@ def test_an_index_pointing_at_missing_episodes_names_them(ela_home, tmp_path, ra
     index.write_text(json.dumps(record) + "\n")
     with pytest.raises(FileNotFoundError, match=r"episode 3 \(point_to\).*gone.npz"):
         main(["preset=smoke", "telemetry=false", f"dataset={index}"])
+    # a record without a camera is from the front camera; a wrist-camera study refuses it, naming both
+    with pytest.raises(ValueError, match=r"episode 3 \(point_to\) was recorded from camera 'front', but this "
+                                         r"study's camera='wrist'"):  # fmt: skip
+        main(["preset=smoke", "telemetry=false", "camera=wrist", f"dataset={index}"])
     client = MlflowClient()
     runs = client.search_runs([client.get_experiment_by_name("cliprt").experiment_id])
     parent = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
-    assert len(parent) == 1 and parent[0].info.status == "FAILED"
+    assert len(parent) == 2 and {r.info.status for r in parent} == {"FAILED"}
 
 
 @pytest.mark.slow

@@ -12,7 +12,8 @@ actors (``run_fleet``), each written exactly once through the run store:
     <run>/dataset.jsonl             all index records in shard order: what ``load_dataset`` reads
 
 An index record: {"episode", "task", "seed", "instruction", "source", "mcap", "npz", "steps",
-"success", "actions": [{"row", "action_id", "supervision", "action_text"}]}; paths are relative to the
+"success", "camera", "actions": [{"row", "action_id", "supervision", "action_text"}]} (a record
+without "camera" is from the front camera, the only one before the key); paths are relative to the
 index file's folder. STD (workers/cliprt/std.py) writes records of the same layout, so
 ``load_dataset`` reads both.
 """
@@ -162,8 +163,11 @@ def episode_npz(steps: list[Step], image_size: int) -> bytes:
     return buf.getvalue()
 
 
-def episode_record(episode: Episode, episode_id: int, mcap: str | None, npz: str, source: str) -> dict:
-    """The dataset-index record of ``episode`` (see the module docstring); paths relative to the index."""
+def episode_record(
+    episode: Episode, episode_id: int, mcap: str | None, npz: str, source: str, camera: str = "front"
+) -> dict:
+    """The dataset-index record of ``episode`` (see the module docstring); paths relative to the index;
+    ``camera``: the camera its images came from."""
     actions = [
         {"row": i, "action_id": s.action_id, "supervision": s.supervision, "action_text": s.action_text}
         for i, s in enumerate(episode.steps)
@@ -178,6 +182,7 @@ def episode_record(episode: Episode, episode_id: int, mcap: str | None, npz: str
         "npz": npz,
         "steps": len(episode.steps),
         "success": episode.success,
+        "camera": camera,
         "actions": actions,
     }
 
@@ -226,6 +231,7 @@ class Collector:
             _rel(self.store, MCAP, index, "mcap"),
             _rel(self.store, FRAMES, index, "npz"),
             "scripted",
+            self.cfg.camera,
         )
         self.store.write_jsonl(EPISODES, index, [record])
         return record

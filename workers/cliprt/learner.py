@@ -66,9 +66,8 @@ class LearnerConfig:
     warmup_steps: int = at_least(0, default=0)  # linear warmup from 0, in optimizer steps
     # after warmup: "cosine" (down to final_lr_ratio of the peak at the last step) or "constant"
     schedule: str = "cosine"
-    final_lr_ratio: float = between(
-        0, 1, default=0.1
-    )  # the cosine's last learning rate, as a share of the peak
+    # the cosine's last learning rate, as a share of the peak
+    final_lr_ratio: float = between(0, 1, default=0.1)
     # AdamW weight decay on matrices (not on norms, biases, scale)
     weight_decay: float = at_least(0, default=0.1)
     max_grad_norm: float = at_least(0, default=1.0)  # gradient clipping (0 = off)
@@ -165,9 +164,8 @@ class CliprtLearner:
             fused=model.device.type in ("cpu", "cuda"),
         )
         self.step = 0
-        self.total_steps = (
-            0  # optimizer steps of the whole run, set by the first fit_epoch (the cosine's end)
-        )
+        # optimizer steps of the whole run, set by the first fit_epoch (where the cosine ends)
+        self.total_steps = 0
         self.load = ImageLoader()
 
     def lr_factor(self, step: int) -> float:
