@@ -15,6 +15,7 @@ from ela.platform.cluster import connect
 from ela.platform.store import RunStore, new_run_id
 from ela.sim.cliprt.std import StdConfig
 from ela.sim.tasks import TASKS
+from ela.sim.world.scene_spec import OBSERVATION_CAMERAS
 from ela.workers.cliprt.collect import CollectConfig, collect_dataset, read_index
 from ela.workers.cliprt.std import StdRunConfig, run_std
 
@@ -25,6 +26,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=d.episodes, help="episodes per task (paper: 10)")
     parser.add_argument("--seed", type=int, default=d.seed, help="base scene seed")
     parser.add_argument("--image-size", type=int, default=d.image_size, help="px of the square frames")
+    parser.add_argument(
+        "--camera", choices=list(OBSERVATION_CAMERAS), default=d.camera, help="the frames' camera"
+    )
     parser.add_argument(
         "--translator", choices=["rules", "llm"], default=d.translator, help="supervision reader"
     )
@@ -55,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         image_size=args.image_size,
+        camera=args.camera,
         translator=args.translator,
         llm=dataclasses.replace(CollectConfig().llm, base_url=args.llm_base_url, model=args.llm_model),
         paraphrase=args.paraphrase,
@@ -76,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         std_cfg = StdRunConfig(
             std=dataclasses.replace(StdConfig(), trajectories=args.std_trajectories),
             image_size=args.image_size,
+            camera=args.camera,
             actors=args.actors,
         )
         std = run_std(index, store, std_cfg)

@@ -44,7 +44,7 @@ def test_collect_writes_episodes_once_and_load_dataset_reads_them(ray_local, tmp
         ("close_laptop", 3),
     ]
     assert [r["seed"] for r in records] == [0, 1, 11000, 11001]
-    assert all(r["success"] for r in records)
+    assert all(r["success"] for r in records) and {r["camera"] for r in records} == {"front"}
     for r in records:
         frames = np.load(tmp_path / "runs" / "collect-a" / r["npz"])
         assert frames["images"].shape == (r["steps"], 32, 32, 3)
