@@ -79,11 +79,11 @@ def trial_outcomes(
     trials: Sequence[Mapping[str, Any]], family: str | None = None
 ) -> dict[tuple[str, int], int]:
     """``{(task, scene seed): success 1/0}`` of a variant's trial records (the evaluator's), those of
-    ``family`` only when given (a family, or ``task:<name>`` for one task); ValueError on a trial key
-    seen twice."""
+    ``family`` only when given (a family, or a task's name for that task alone); ValueError on a trial
+    key seen twice."""
     out: dict[tuple[str, int], int] = {}
     for i, t in enumerate(trials):
-        if family is not None and family != t["family"] and family != f"task:{t['task']}":
+        if family is not None and family not in (t["family"], t["task"]):
             continue
         key = (str(t["task"]), int(t["seed"]))
         if key in out:
@@ -127,17 +127,16 @@ def ablation_claims(family: str) -> list[tuple[Claim, str, str]]:
 
 def deviation_claims() -> list[tuple[Claim, str, str, str]]:
     """The film context against eq. 5.3's sum, each with its arms and its trials (a family, or
-    ``task:point_to`` for that task alone)."""
+    point_to alone)."""
     out = []
-    for family in (*FAMILIES, f"task:{FUSION_TASK}"):
-        where = family.split(":")[-1]
-        scope = f"the {where.capitalize()} tasks" if family in FAMILIES else where
+    for where in (*FAMILIES, FUSION_TASK):
+        scope = f"the {where.capitalize()} tasks" if where in FAMILIES else where
         text = (
             f"{LABELS['cliprt_film']} beats CLIP-RT on {scope} (the instruction can change the image's vote)"
         )
         claim = Claim(f"deviation/{where}/film-vs-cliprt", text, DEVIATION_REF, LABELS["cliprt_film"],
                       LABELS["cliprt"], SUCCESS, 1, "mcnemar")  # fmt: skip
-        out.append((claim, "cliprt_film", "cliprt", family))
+        out.append((claim, "cliprt_film", "cliprt", where))
     return out
 
 
@@ -188,7 +187,7 @@ def _success_arms(per_seed: Sequence[Mapping] | None, va: str, vb: str, family: 
         except ValueError as e:
             raise ValueError(f"{family} trials of {va} and {vb}, training seed {s}: {e}") from None
         if not keys:
-            what = f"no {family.capitalize()} task" if family in FAMILIES else f"no {family[5:]}"
+            what = f"no {family.capitalize()} task" if family in FAMILIES else f"no {family}"
             return None, None, f"{what} among the study's tasks"
         arms_a.append(a)
         arms_b.append(b)

@@ -142,11 +142,12 @@ class CliprtStudy(StagedJob):
             index, _ = collect_dataset(self.cfg.collect, self.store)
         records = read_index(index)
         for r in records:  # the policy is evaluated from cfg.camera: its demonstrations must be too
-            if r.get("camera", "front") != self.cfg.camera:
+            camera = r.get("camera", "front")  # records before the key are all from the front camera
+            if camera != self.cfg.camera:
                 raise ValueError(
                     f"dataset={index}: episode {r['episode']} ({r['task']}) was recorded from camera "
-                    f"{r.get('camera', 'front')!r}, but this study's camera={self.cfg.camera!r}; collect "
-                    f"with camera={self.cfg.camera} or set camera={r.get('camera', 'front')}"
+                    f"{camera!r}, but this study's camera={self.cfg.camera!r}; collect with "
+                    f"camera={self.cfg.camera} or set camera={camera}"
                 )
         samples = load_dataset(index, images="ref")  # a record pointing at missing episodes raises here
         lengths: dict[str, list[int]] = {}
