@@ -15,8 +15,9 @@ from ela.platform.checks import above, at_least
 
 @dataclass
 class TrainConfig:
-    # passes over the training pairs: 22 fill the 12 min that chose the architecture (docs/clip.md)
-    epochs: int = at_least(1, default=22)
+    # passes over the training pairs: 6 over the default 4,800 scenes (19,271 pairs) are about the
+    # 1,700 steps that chose the architecture (docs/clip.md)
+    epochs: int = at_least(1, default=6)
     batch_size: int = at_least(2, default=64)  # pairs per step (the M of eq. 5.2)
     lr: float = above(0, default=1e-3)  # peak AdamW learning rate
     weight_decay: float = at_least(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -34,6 +35,7 @@ from ela.workers.clip.data import (
     encode_pairs,
     load_split,
     render_scene,
+    render_scene_views,
     render_shard_pairs,
     scene_pairs,
     scene_seed,
@@ -214,6 +216,30 @@ def test_rendered_scene_has_its_gripper_where_the_ik_put_it():
     assert "gripper" not in home[1] and home[2] is None
     with pytest.raises(ValueError, match="arm_pose='up'"):
         PairDataConfig(arm_pose="up")
+
+
+def test_crops_from_a_finer_render_show_the_same_objects_in_more_detail():
+    cfg = PairDataConfig(n_train_scenes=1, scenes_per_shard=1, crops_per_scene=3, crop_render_scale=2)
+    seed = scene_seed(cfg, "train", 0)
+    rgb, fine, graph, _ = render_scene_views(cfg, seed)
+    coarse_rgb, coarse_graph, _ = render_scene(replace(cfg, crop_render_scale=1), seed)
+    assert fine.shape == (256, 256, 3) and (rgb == coarse_rgb).all() and graph == coarse_graph
+    # the fine render, halved, is the scene image up to the rasteriser's edges
+    halved = fine.reshape(128, 2, 128, 2, 3).mean(axis=(1, 3))
+    assert np.abs(halved - rgb.astype(float)).mean() < 8.0
+    fine_pairs = scene_pairs(graph, rgb, cfg, seed, fine)
+    coarse_pairs = scene_pairs(graph, rgb, cfg, seed)
+    crops = [(a, b) for a, b in zip(fine_pairs, coarse_pairs, strict=True) if a["kind"] == "crop"]
+    assert crops and all(a["category"] == b["category"] for a, b in crops)
+    for a, b in crops:  # same object and framing; the fine crop has the sharper edges
+        assert np.abs(a["image"].astype(float) - b["image"]).mean() < 40.0
+        assert _edge_energy(a["image"]) > _edge_energy(b["image"])
+    assert render_shard_pairs(cfg, "train", 0)[1]["image"].tolist() == fine_pairs[1]["image"].tolist()
+
+
+def _edge_energy(image: np.ndarray) -> float:
+    grey = image.astype(float).mean(axis=2)
+    return float(np.abs(np.diff(grey, axis=0)).mean() + np.abs(np.diff(grey, axis=1)).mean())
 
 
 # 400 scenes x 8 epochs (26 steps of 64 pairs each): a third of the 24 epochs this test once trained, and

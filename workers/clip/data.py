@@ -37,9 +37,9 @@ EVAL_SEED_OFFSET = 1_000_000  # held-out scenes draw seeds from a disjoint range
 
 @dataclass
 class PairDataConfig:
-    n_train_scenes: int = at_least(
-        1, default=1200
-    )  # rendered training scenes (each: 1 image + up to crops_per_scene crops)
+    # rendered training scenes (each: 1 image + up to crops_per_scene crops); 4,800 beat 1,200 at equal
+    # training time on every recognition probe (docs/clip.md)
+    n_train_scenes: int = at_least(1, default=4800)
     n_eval_scenes: int = at_least(1, default=100)  # held-out scenes: retrieval among this many candidates
     captions_per_scene: int = at_least(
         1, default=4
@@ -52,6 +52,9 @@ class PairDataConfig:
         0, default=0.35
     )  # extra context around a box, as a fraction of its larger side
     image_size: int = at_least(16, default=128)  # rendered side and crop side, pixels
+    # crops are cut from a second render this many times image_size a side (1: from the scene image),
+    # so a small object's crop keeps the detail a camera nearer to it would see (docs/clip.md)
+    crop_render_scale: int = at_least(1, default=2)
     min_objects: int = at_least(1, default=3)  # objects per scene, at least
     max_objects: int = at_least(1, default=6)  # objects per scene, at most
     with_arm: bool = True  # render the arm, as the pipelines see it
@@ -96,8 +99,11 @@ def crop_square(rgb: np.ndarray, box: list[int], margin: float, size: int) -> np
     return np.asarray(crop, dtype=np.uint8)
 
 
-def scene_pairs(graph: dict, rgb: np.ndarray, cfg: PairDataConfig, seed: int) -> list[dict]:
-    """The pairs of one rendered scene: the full image, then its object crops.
+def scene_pairs(
+    graph: dict, rgb: np.ndarray, cfg: PairDataConfig, seed: int, crop_rgb: np.ndarray | None = None
+) -> list[dict]:
+    """The pairs of one rendered scene: the full image, then its object crops, cut from ``crop_rgb``
+    (the same view rendered ``cfg.crop_render_scale`` times larger; None: from ``rgb``).
 
     Each pair is ``{"image": [S, S, 3] uint8, "captions": [str], "kind": "scene" | "crop",
     "category": str ("" for scenes), "color": str ("" for scenes), "gripper": graph["gripper"] for
@@ -120,11 +126,13 @@ def scene_pairs(graph: dict, rgb: np.ndarray, cfg: PairDataConfig, seed: int) ->
         o for o in objects if min(o["box"][2] - o["box"][0], o["box"][3] - o["box"][1]) >= cfg.min_crop_px
     ]
     objects.sort(key=lambda o: -(o["box"][2] - o["box"][0]) * (o["box"][3] - o["box"][1]))
+    source, scale = (rgb, 1) if crop_rgb is None else (crop_rgb, crop_rgb.shape[0] / rgb.shape[0])
     for obj in objects[: cfg.crops_per_scene]:
+        box = [round(v * scale) for v in obj["box"]]
         captions = [object_caption(obj, rng) for _ in range(cfg.captions_per_scene)]
         pairs.append(
             {
-                "image": crop_square(rgb, obj["box"], cfg.crop_margin, cfg.image_size),
+                "image": crop_square(source, box, cfg.crop_margin, cfg.image_size),
                 "captions": captions,
                 "kind": "crop",
                 "category": obj["category"],
@@ -172,8 +180,18 @@ def render_scene(
     uint8, graph, GripperPose or None). Unless ``cfg.arm_pose`` is ``"home"`` the graph gets
     ``"gripper"``: ``arm_pose.gripper_facts`` of the measured TCP and fingers (at home, closed, when
     no draw was reachable)."""
+    rgb, _, graph, pose = render_scene_views(cfg, seed, camera)
+    return rgb, graph, pose
+
+
+def render_scene_views(
+    cfg: PairDataConfig, seed: int, camera: str = "front"
+) -> tuple[np.ndarray, np.ndarray | None, dict, GripperPose | None]:
+    """render_scene's (rgb, graph, pose) with, second, the crops' render: the same view at
+    ``cfg.crop_render_scale`` times the side (None at scale 1)."""
     from ela.sim.world.arm import Arm
     from ela.sim.world.arm_pose import gripper_facts
+    from ela.sim.world.render import Renderer
     from ela.sim.world.scene import build_scene, random_scene_spec
 
     spec = random_scene_spec(seed, (cfg.min_objects, cfg.max_objects))
@@ -188,9 +206,17 @@ def render_scene(
             K, size = scene.intrinsics(camera), (scene.image_size, scene.image_size)
             objects = visible_objects(graph)
             graph["gripper"] = gripper_facts(tcp, is_open, objects, scene.camera_pose(camera), K, size)
+        crop_rgb = None
+        if cfg.crop_render_scale > 1:  # last: the scene's own renderer has drawn all it needs
+            side = cfg.image_size * cfg.crop_render_scale
+            large = Renderer(scene.model, side, side, scene.renderer.config)
+            try:
+                crop_rgb = large.render(scene.data, camera)[0].copy()
+            finally:
+                large.close()
     finally:
         scene.close()
-    return rgb, graph, pose
+    return rgb, crop_rgb, graph, pose
 
 
 def render_shard_pairs(cfg: PairDataConfig, split: str, shard: int) -> list[dict]:
@@ -199,8 +225,8 @@ def render_shard_pairs(cfg: PairDataConfig, split: str, shard: int) -> list[dict
     pairs: list[dict] = []
     for index in range(shard * cfg.scenes_per_shard, min(n, (shard + 1) * cfg.scenes_per_shard)):
         seed = scene_seed(cfg, split, index)
-        rgb, graph, _ = render_scene(cfg, seed)
-        for pair in scene_pairs(graph, rgb, cfg, seed):
+        rgb, crop_rgb, graph, _ = render_scene_views(cfg, seed)
+        for pair in scene_pairs(graph, rgb, cfg, seed, crop_rgb):
             pairs.append({**pair, "scene": seed})
     return pairs
 

@@ -23,6 +23,7 @@ from ela.models.clip.model import config_hash
 from ela.models.clip.probes import linear_probe
 from ela.platform.checks import at_least, between, non_empty
 from ela.platform.store import RunStore
+from ela.sim.world.scene_spec import OBSERVATION_CAMERAS
 from ela.workers.features import clip_image_features
 
 STAGE = "steps"  # the run-store stage of the step shards
@@ -36,12 +37,18 @@ class StepProbeConfig:
     # scripted episodes per task (about 12 steps each for pick_up); 0 = no step probe
     episodes: int = at_least(0, default=120)
     image_size: int = at_least(16, default=96)  # px, square: the CLIP-RT study's (cliprt/conf/default.yaml)
+    # the frames' camera, the CLIP-RT study's (sim/world/scene_spec.py OBSERVATION_CAMERAS)
+    camera: str = "wrist"
     # fraction of each task's EPISODES whose steps form the test set
     heldout: float = between(0, 1, low_open=True, high_open=True, default=0.2)
     episodes_per_shard: int = at_least(1, default=20)  # episodes rendered by one Ray task (one shard)
     seed: int = 0  # episode e of task t: STEP_SEED_OFFSET + seed * 100_000 + 1000 * t's TASKS position + e
 
     def __post_init__(self):
+        if self.camera not in OBSERVATION_CAMERAS:
+            raise ValueError(
+                f"StepProbeConfig.camera={self.camera!r}: expected one of {', '.join(OBSERVATION_CAMERAS)}"
+            )
         if self.episodes >= TASK_STRIDE:  # episode seeds of one task must not reach the next task's
             raise ValueError(f"StepProbeConfig.episodes={self.episodes!r}: expected < {TASK_STRIDE}")
 
@@ -84,7 +91,7 @@ def render_step_shard(cfg: StepProbeConfig, shard: int) -> bytes:
         for gid in range(first, min(len(episodes), first + cfg.episodes_per_shard)):
             task, e = episodes[gid]
             if task not in envs:
-                envs[task] = TabletopEnv(task=task, image_size=cfg.image_size)
+                envs[task] = TabletopEnv(task=task, image_size=cfg.image_size, camera=cfg.camera)
             seed = episode_seed(cfg, task, e)
             episode = scripted_episode(envs[task], translator, seed)
             images += [s.image for s in episode.steps]
