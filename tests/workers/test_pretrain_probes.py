@@ -3,6 +3,8 @@ the CLIP-RT step set rendered once into its run store and probed."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -124,6 +126,21 @@ def test_step_set_renders_once_into_its_store_and_is_probed(ela_home, clip, monk
         sp.ensure_steps(sp.StepProbeConfig(tasks=["pick_upp"], episodes=2), str(ela_home))
     with pytest.raises(ConfigError, match=r"heldout=1.0: expected a finite number in \(0, 1\)"):
         load_config(sp.StepProbeConfig, None, ["heldout=1.0"])
+
+
+def test_step_set_is_rendered_from_the_study_camera(ela_home):
+    wrist = sp.StepProbeConfig(episodes=2, image_size=48, episodes_per_shard=2)
+    front = replace(wrist, camera="front")
+    assert wrist.camera == "wrist" and sp.steps_run_id(wrist) != sp.steps_run_id(front)
+    sp.ensure_steps(wrist, str(ela_home), use_ray=False)
+    sp.ensure_steps(front, str(ela_home), use_ray=False)
+    (w_images, w_actions, *_), (f_images, f_actions, *_) = (
+        sp.load_steps(c, str(ela_home)) for c in (wrist, front)
+    )
+    np.testing.assert_array_equal(w_actions, f_actions)  # the same episodes, labels and steps
+    assert np.abs(w_images.astype(float) - f_images).mean() > 20.0  # seen from another place
+    with pytest.raises(ValueError, match="StepProbeConfig.camera='hand': expected one of front, "):
+        sp.StepProbeConfig(camera="hand")
 
 
 @pytest.mark.slow
