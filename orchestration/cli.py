@@ -72,6 +72,10 @@ COMMANDS: dict[str, Command] = {
         "the pretraining report's probes (colour, gripper, CLIP-RT steps) for any CLIP checkpoint",
         config="ela.orchestration.commands.probe_clip:ProbeClipConfig",
     ),
+    "export": Command(
+        "commands.export",
+        "a collected CLIP-RT dataset in another format: `ela export lerobot RUN_DIR --out DIR`",
+    ),
     "grasp": Command(
         "prograsp.grasp", "one interactive PROGrasp episode: answer the robot's questions, it grasps"
     ),

@@ -229,3 +229,24 @@ def load_vocabulary(path: str | Path = "") -> Vocabulary:
     """The action vocabulary of the actions file ``path`` (the layout of ``data/actions.yaml``); ""
     means the shipped one, the 50 actions of Fig. 5.3. Read once per file; errors name the file."""
     return _load(str(Path(path).expanduser().resolve()) if str(path) else str(DEFAULT_YAML))
+
+
+COMMAND_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper")  # the 7-D command's fields
+
+
+def command_7d(command: Sequence[float | None], gripper_after: float) -> np.ndarray:
+    """[7] float32: an executed step's command in the vocabulary layout with an absolute gripper.
+
+    command: the 7 values of the vocabulary layout, or the env's 8 (with the wrist rotation before the
+    gripper, folded into dyaw as ``TabletopEnv`` does when it names the step's action). The gripper
+    becomes the state commanded after the step, ``gripper_after`` (``Arm.gripper_target``: open above
+    0.5, else closed, a squeeze past closed included), so a "keep" reads as the state it kept: what a
+    dataset of absolute gripper targets (LeRobot's) expects.
+    """
+    values = list(command)
+    if len(values) not in (7, 8):
+        raise ValueError(f"command {values!r}: expected 7 or 8 values")
+    motion = [float(v) for v in values[:6]]
+    if len(values) == 8:
+        motion[5] += float(values[6] or 0.0)
+    return np.array([*motion, 1.0 if gripper_after > 0.5 else 0.0], dtype=np.float32)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ela.platform.checks import at_least, probability
-from ela.sim.cliprt.actions import AXES, POSITION_STEPS_M, ROTATION_STEPS_DEG, Vocabulary
+from ela.sim.cliprt.actions import AXES, POSITION_STEPS_M, ROTATION_STEPS_DEG, Vocabulary, command_7d
 
 ARM_DIMS = 6  # dx, dy, dz (m); droll, dpitch, dyaw (deg)
 INITIAL_GRIPPER = 1.0  # the gripper before step 1: open
@@ -391,6 +391,8 @@ class StdSample:
     instruction: str  # the episode's instruction
     action_id: int  # the vocabulary id (the language supervision) taken there
     kind: str  # "move", "gripper" or "recovery"
+    time_s: float = float("nan")  # sim time (s) of the observation, when the env has a clock
+    command: np.ndarray | None = None  # [7] the action's command, absolute gripper (actions.command_7d)
 
 
 @dataclass
@@ -448,16 +450,23 @@ def run_plan(env, start_state: dict, plan: Sequence[PlanStep]) -> tuple[list[Std
     Stops as soon as the task succeeds; deviations are executed but not recorded.
     """
     obs, info = env.reset_to(start_state)
+    vocab = getattr(env, "vocab", None) or Vocabulary.default()
+    clock = getattr(env, "log_time_ns", None)
     samples: list[StdSample] = []
     success, steps = bool(info.get("success", False)), 0
     for step in plan:
         if success:
             break
+        sample = None
         if step.record:
             proprio = np.asarray(obs["proprio"]).copy()
-            samples.append(
-                StdSample(obs["rgb"].copy(), proprio, obs["instruction"], step.action_id, step.kind)
+            time_s = clock() / 1e9 if clock is not None else float("nan")
+            sample = StdSample(
+                obs["rgb"].copy(), proprio, obs["instruction"], step.action_id, step.kind, time_s
             )
+            samples.append(sample)
         obs, _, terminated, _, info = env.step(step.action_id)
+        if sample is not None:
+            sample.command = command_7d(vocab[step.action_id].delta, _gripper_now(env))
         success, steps = bool(terminated or info.get("success", False)), steps + 1
     return samples, success, steps

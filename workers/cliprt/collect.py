@@ -7,7 +7,9 @@ task's scripted teleoperator says. ``collect_dataset`` fans (task, episode) shar
 actors (``run_fleet``), each written exactly once through the run store:
 
     <run>/mcap/shard-00017.mcap     the episode's telemetry (frames, joint state, actions, supervisions)
-    <run>/frames/shard-00017.npz    images [T, H, W, 3] uint8, proprio [T, 13], action_ids [T]
+    <run>/frames/shard-00017.npz    images [T, H, W, 3] uint8, proprio [T, 13], action_ids [T],
+                                    commands [T, 7] float32 (the executed command, ``command_7d``),
+                                    timestamps [T] float64 (sim time in s of each observation)
     <run>/episodes/shard-00017.jsonl  the episode's index record (below)
     <run>/dataset.jsonl             all index records in shard order: what ``load_dataset`` reads
 
@@ -36,6 +38,7 @@ from ela.platform.bus import telemetry_key
 from ela.platform.checks import at_least, non_empty
 from ela.platform.recorder import McapRecorder
 from ela.platform.store import RunStore
+from ela.sim.cliprt.actions import command_7d
 from ela.sim.cliprt.llm_translate import LLMTranslatorConfig, make_translator
 from ela.sim.cliprt.paraphrases import Paraphrases
 from ela.sim.env import TabletopEnv
@@ -75,6 +78,10 @@ class Step:
     action_id: int  # the nearest vocabulary action of the executed command (the training label)
     action_text: str  # that action's canonical text
     command: list  # the 8 numbers executed: dx, dy, dz m; droll, dpitch, dyaw, dwrist deg; gripper or None
+    time_s: float = float(
+        "nan"
+    )  # sim time (s) of the observation, on the telemetry's clock (never goes back)
+    command7: np.ndarray | None = None  # [7] the command in the vocabulary layout, absolute gripper
 
 
 @dataclass
@@ -106,6 +113,7 @@ def supervise(env: TabletopEnv, translator: Any, text: str, obs: dict) -> tuple[
         raise ValueError(f"supervision {text!r}: the translator found no arm motion or gripper change in it")
     command = [*tr.command, tr.gripper]  # the wrist rotation before the gripper: the env's 8-number form
     before = np.asarray(obs["proprio"], dtype=np.float32).copy()
+    time_s = env.log_time_ns() / 1e9
     out = env.step(command)
     info = out[4]
     step = Step(
@@ -116,6 +124,8 @@ def supervise(env: TabletopEnv, translator: Any, text: str, obs: dict) -> tuple[
         int(info["supervision"]),
         str(info["supervision_text"]),
         command,
+        time_s,
+        command_7d(command, env.arm.gripper_target),
     )
     if env.recorder is not None:
         key = telemetry_key(env.run_id, env.cfg.role, env.worker, "supervision")
@@ -153,13 +163,22 @@ def scripted_episode(
 
 
 def episode_npz(steps: list[Step], image_size: int) -> bytes:
-    """The compact training copy of an episode: images [T, H, W, 3] uint8, proprio [T, 13], action_ids [T]."""
+    """The compact training copy of an episode: images [T, H, W, 3] uint8, proprio [T, 13], action_ids [T],
+    commands [T, 7], timestamps [T] (the module docstring)."""
     images = (
         np.stack([s.image for s in steps]) if steps else np.zeros((0, image_size, image_size, 3), np.uint8)
     )
     proprio = np.stack([s.proprio for s in steps]) if steps else np.zeros((0, 13), np.float32)
+    commands = np.stack([s.command7 for s in steps]) if steps else np.zeros((0, 7), np.float32)
     buf = io.BytesIO()
-    np.savez(buf, images=images, proprio=proprio, action_ids=np.array([s.action_id for s in steps], np.int64))
+    np.savez(
+        buf,
+        images=images,
+        proprio=proprio,
+        action_ids=np.array([s.action_id for s in steps], np.int64),
+        commands=commands.astype(np.float32),
+        timestamps=np.array([s.time_s for s in steps], np.float64),
+    )
     return buf.getvalue()
 
 

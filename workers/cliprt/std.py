@@ -4,8 +4,9 @@ A worker takes one episode record of a dataset index (workers/cliprt/collect.py)
 from the seed, runs ``ela.sim.cliprt.std.augment_demonstration`` and writes two shards of the run store,
 exactly once (the episode's index in the dataset is the shard index):
 
-    <run>/std_frames/shard-00017.npz   images [N, H, W, 3], proprio [N, 13], action_ids [N] of every
-                                       recorded step of the episode's augmented trajectories
+    <run>/std_frames/shard-00017.npz   images [N, H, W, 3], proprio [N, 13], action_ids [N], commands
+                                       [N, 7], timestamps [N] of every recorded step of the episode's
+                                       augmented trajectories
     <run>/std/shard-00017.jsonl        one index record per augmented trajectory (the layout of
                                        workers/cliprt/collect.py, source "std", plus "trajectory", "attempt")
 
@@ -88,14 +89,21 @@ class StdWorker:
 
 
 def trajectories_npz(trajectories: list[StdTrajectory], image_size: int) -> bytes:
-    """images [N, H, W, 3] uint8, proprio [N, 13] float32, action_ids [N] of all recorded samples in order."""
+    """images [N, H, W, 3] uint8, proprio [N, 13] float32, action_ids [N], commands [N, 7] float32 and
+    timestamps [N] float64 (sim s) of all recorded samples in order (the layout of collect's npz)."""
     samples = [s for t in trajectories for s in t.samples]
     n = image_size
     images = np.stack([s.rgb for s in samples]) if samples else np.zeros((0, n, n, 3), np.uint8)
     proprio = np.stack([s.proprio for s in samples]) if samples else np.zeros((0, 13), np.float32)
+    commands = np.stack([s.command for s in samples]) if samples else np.zeros((0, 7), np.float32)
     buf = io.BytesIO()
     np.savez(
-        buf, images=images, proprio=proprio, action_ids=np.array([s.action_id for s in samples], np.int64)
+        buf,
+        images=images,
+        proprio=proprio,
+        action_ids=np.array([s.action_id for s in samples], np.int64),
+        commands=commands.astype(np.float32),
+        timestamps=np.array([s.time_s for s in samples], np.float64),
     )
     return buf.getvalue()
 
