@@ -24,16 +24,19 @@ rebuilds itself); the file layout and the writing live only here.
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any
 
+import fsspec
 import torch
+from fsspec.implementations.local import LocalFileSystem
 
 from ela.models.text import WordTokenizer
-from ela.platform.store import atomic_file
+from ela.platform.store import as_path, atomic_file
 
 FORMAT = "ela-checkpoint/2"
 KEYS = ("format", "kind", "configs", "vocabulary", "extra", "weights")  # "digest" too, since it was added
@@ -55,7 +58,7 @@ class Checkpoint:
     extra: dict[str, Any] = field(default_factory=dict)  # JSON-like facts about the run
     path: str = ""  # the file it was loaded from or last saved to
 
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike) -> Path | str:
         """Write this checkpoint to ``path`` atomically (the folder is created); returns the path."""
         out = save_checkpoint(path, self.kind, self.weights, self.configs, self.vocabulary, self.extra)
         self.path = str(out)
@@ -88,7 +91,7 @@ def save_checkpoint(
     configs: Mapping[str, Any],
     vocabulary: Sequence | None = None,
     extra: Mapping[str, Any] | None = None,
-) -> Path:
+) -> Path | str:
     """Write one checkpoint file to ``path`` (temporary name, fsync, rename); returns ``Path(path)``.
 
     ``weights``: a state dict (copied to the CPU). ``configs``: name -> a config dataclass or a dict
@@ -113,7 +116,7 @@ def save_checkpoint(
     payload["digest"] = payload_digest(payload)
     with atomic_file(path) as f:
         torch.save(payload, f)
-    return Path(path)
+    return as_path(path)
 
 
 def read_file(path: str | os.PathLike) -> Any:
@@ -121,10 +124,15 @@ def read_file(path: str | os.PathLike) -> Any:
     FileNotFoundError when it is missing, CheckpointError when it cannot be read (half-written,
     garbage, or holding objects that are not plain data)."""
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    fs, where = fsspec.core.url_to_fs(path)  # a local file or shared storage (ELA_HOME=s3://...)
+    fs.invalidate_cache(where)  # an object store's listing cached before another process wrote the file
+    if not fs.isfile(where):
         raise FileNotFoundError(f"checkpoint {path!r} does not exist")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        if isinstance(fs, LocalFileSystem):
+            return torch.load(path, map_location="cpu", weights_only=True)
+        with fs.open(where, "rb") as f:
+            return torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, ... by what is wrong
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         reason = first.split(". ")[0][:160]  # torch's first sentence; the rest is advice that does not apply
@@ -216,7 +224,7 @@ class VocabCheckpoint:
         """The weights, the config that built them and the tokenizer's words, plus ``extra`` facts."""
         return Checkpoint(self.kind, self.state_dict(), {"model": asdict(self.cfg)}, tokenizer.vocab, extra)
 
-    def save(self, path: str | os.PathLike, tokenizer: WordTokenizer, **extra: Any) -> Path:
+    def save(self, path: str | os.PathLike, tokenizer: WordTokenizer, **extra: Any) -> Path | str:
         """Write :meth:`checkpoint` to ``path`` atomically; returns the path."""
         return self.checkpoint(tokenizer, **extra).save(path)
 

@@ -31,6 +31,7 @@ import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any, BinaryIO
 
 import fsspec
@@ -395,6 +396,19 @@ class RunStore:
         """The records of all finished JSONL shards of ``stage``, shard by shard in index order."""
         for index in self.done_indices(stage):
             yield from self.read_jsonl(stage, index)
+
+
+def as_path(path: str | os.PathLike) -> Path | str:
+    """``path`` as a Path, or unchanged when it is a URL (``s3://...``: a Path would fold its ``//``)."""
+    text = os.fspath(path)
+    return text if "://" in text else Path(text)
+
+
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of a local file or of an fsspec URL (``s3://...``); FileNotFoundError if it is missing."""
+    fs, where = fsspec.core.url_to_fs(os.fspath(path))
+    with fs.open(where, "rb") as f:
+        return f.read()
 
 
 @contextmanager

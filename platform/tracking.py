@@ -161,7 +161,8 @@ class Tracker:
         location = None
         if self.uri.startswith(("sqlite:", "file:")) or "://" not in self.uri:
             slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name)
-            location = Path(artifact_root(), slug).as_uri()
+            root = artifact_root()  # under a remote ELA_HOME (s3://...) the artifacts go there too
+            location = f"{root.rstrip('/')}/{slug}" if "://" in root else Path(root, slug).as_uri()
         try:
             return self.client.create_experiment(name, artifact_location=location)
         except mlflow.exceptions.MlflowException:  # another driver created it just now

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ela.platform.json_input import read_json
+from ela.platform.store import as_path, atomic_file
 
 NUM_OPTIONS = 100
 
@@ -110,7 +111,7 @@ def _read_round(path: Path, where: str, raw: object, questions: list[str], answe
 
 def read_dialogs(path: str | os.PathLike) -> list[Dialog]:
     """Read a VisDial v1.0 dialog file (train, val or test) into :class:`Dialog` objects."""
-    path = Path(path)
+    path = as_path(path)
     doc = _load(path)
     data = doc.get("data") if isinstance(doc, dict) else None
     if not isinstance(data, dict):
@@ -149,7 +150,7 @@ def write_dialogs(path: str | os.PathLike, dialogs: Iterable[Dialog], split: str
 
     The file is written to a temporary name and renamed, so a crash never leaves half a file.
     """
-    path = Path(path)
+    path = as_path(path)
     questions: dict[str, int] = {}
     answers: dict[str, int] = {}
 
@@ -197,14 +198,14 @@ def read_dense_rounds(path: str | os.PathLike) -> dict[tuple[int, int], DenseAnn
     dense: dict[tuple[int, int], DenseAnnotation] = {}
     for i, a in enumerate(_read_dense_list(path)):
         if (a.image_id, a.round_id) in dense:
-            raise _fail(Path(path), f"annotation {i} (image_id {a.image_id})", f"round_id {a.round_id} "
+            raise _fail(as_path(path), f"annotation {i} (image_id {a.image_id})", f"round_id {a.round_id} "
                         "is annotated twice")  # fmt: skip
         dense[a.image_id, a.round_id] = a
     return dense
 
 
 def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
-    path = Path(path)
+    path = as_path(path)
     doc = _load(path)
     if not isinstance(doc, list):
         raise _fail(path, "top level", "dense annotations must be a list of objects")
@@ -232,15 +233,10 @@ def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
 
 def write_dense(path: str | os.PathLike, annotations: Iterable[DenseAnnotation]) -> Path:
     doc = [{"image_id": a.image_id, "round_id": a.round_id, "gt_relevance": a.relevance} for a in annotations]
-    return _atomic_write_json(Path(path), doc)
+    return _atomic_write_json(as_path(path), doc)
 
 
-def _atomic_write_json(path: Path, doc: object) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(doc, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def _atomic_write_json(path: Path | str, doc: object) -> Path | str:
+    with atomic_file(path) as f:  # a local file or shared storage (ELA_HOME=s3://...)
+        f.write(json.dumps(doc).encode())
     return path

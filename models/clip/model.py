@@ -119,7 +119,7 @@ def model_config_of(cfg: ClipConfig) -> dict:
 
 def save_checkpoint(
     model: torch.nn.Module, cfg: ClipConfig, path: str | Path, meta: dict | None = None
-) -> Path:
+) -> Path | str:
     """Write a CLIP backbone checkpoint to ``path`` atomically: the weights, ``cfg`` (``pretrained``
     cleared: the file has the weights) and the open_clip model config; ``meta`` is its ``extra``."""
     configs = {"clip": replace(cfg, pretrained=""), "open_clip": model_config_of(cfg)}

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import random
-from pathlib import Path
 from typing import Any
 
 import ray
@@ -260,7 +259,7 @@ class GSTJob(IterationStages, StagedJob):
         """Image id → its annotated rounds ``[{"round_id" (1-based), "relevance" [100]}]`` ({} without a
         dense file); ``per_dialog`` > 0 keeps that many rounds of each dialog, drawn by the job's seed."""
         path = self.store.path("gold", f"{split}_dense.json")
-        if not Path(path).exists():
+        if not self.store.exists(f"gold/{split}_dense.json"):
             return {}
         out: dict[int, list[dict]] = {}
         for (image_id, round_id), a in sorted(read_dense_rounds(path).items()):
@@ -274,7 +273,7 @@ class GSTJob(IterationStages, StagedJob):
     def eval_splits(self) -> list[str]:
         """The evaluated gold splits: val, and test when the run has one (with dialogs)."""
         return [
-            s for s in ("val", "test") if Path(self.store.path("gold", f"{s}.json")).exists() and self.gold(s)
+            s for s in ("val", "test") if self.store.exists(f"gold/{s}.json") and self.gold(s)
         ]
 
     def train(
@@ -286,8 +285,7 @@ class GSTJob(IterationStages, StagedJob):
         cfg = dataclasses.replace(self.cfg.dialog, seed=self.cfg.dialog.seed + k)
         if role == "student" and self.cfg.student_epochs:
             cfg = dataclasses.replace(cfg, epochs=self.cfg.student_epochs)
-        path = self.store.path("checkpoints", f"{seed_prefix(k)}{name}.pt")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        path = self.store.path("checkpoints", f"{seed_prefix(k)}{name}.pt")  # its writer makes the folder
         gold = [{**d, "rounds": [{k: r[k] for k in ("question", "answer")} for r in d["rounds"]]}
                 for d in self.gold("train")]  # fmt: skip
         vocab = self.store.read_json("gold/vocab.json")
