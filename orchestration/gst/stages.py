@@ -272,9 +272,7 @@ class GSTJob(IterationStages, StagedJob):
 
     def eval_splits(self) -> list[str]:
         """The evaluated gold splits: val, and test when the run has one (with dialogs)."""
-        return [
-            s for s in ("val", "test") if self.store.exists(f"gold/{s}.json") and self.gold(s)
-        ]
+        return [s for s in ("val", "test") if self.store.exists(f"gold/{s}.json") and self.gold(s)]
 
     def train(
         self, role: str, name: str, k: int = 0, silver_stages: tuple[str, ...] = (), init: str = ""

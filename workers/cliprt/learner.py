@@ -74,9 +74,9 @@ class LearnerConfig:
     # share of episodes held out when no held-out samples are given
     heldout_fraction: float = between(0, 1, high_open=True, default=0.1)
     num_workers: int = at_least(1, default=1)  # data-parallel replicas: more than one runs on Ray Train (DDP)
-    # CPUs each worker reserves and torch threads it uses; 0 = the cluster's
+    # CPUs each worker reserves and torch threads it uses; 0 = the cluster's CPUs split over the workers,
+    # at most one node's (a task runs on one node)
     cpus_per_worker: int = at_least(0, default=0)
-    # CPUs split over the workers (a learner training alone gets the whole node)
     ray_train: bool = False  # one worker on Ray Train's TorchTrainer too (else a plain Ray task, which
     # starts in about a second instead of tens of seconds; the same loop, checkpoints and resume)
     use_gpu: bool = False  # one GPU per worker (NCCL) instead of the CPU (gloo)
@@ -574,9 +574,10 @@ def train_cliprt(
         model_cfg = replace(model_cfg, clip=replace(model_cfg.clip, pretrained=""))
     validate_backbone(model_cfg)
     connect(local_ok=True)  # the cluster a driver is on, else an in-process one on 127.0.0.1
-    if cfg.cpus_per_worker <= 0:  # alone on the cluster: its CPUs, split over the workers
+    if cfg.cpus_per_worker <= 0:  # alone on the cluster: its CPUs split over the workers, at most a node's
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        cfg = replace(cfg, cpus_per_worker=max(1, cpus // cfg.num_workers))
+        node = max((int(n["Resources"].get("CPU", 0)) for n in ray.nodes() if n.get("Alive")), default=1)
+        cfg = replace(cfg, cpus_per_worker=max(1, min(node, cpus // cfg.num_workers)))
     storage = Path(cfg.storage_path or ela_home() / "ray_train").resolve()
     name = cfg.name or f"cliprt-{uuid.uuid4().hex[:8]}"
     loop_config = {
