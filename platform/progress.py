@@ -136,3 +136,55 @@ def progress_callback(
             bar.close()
 
     return on_progress
+
+
+class EpochProgress:
+    """A training loop's progress, one call per finished epoch with its record (``{"epoch"`` (1-based),
+    ``"loss", ...}``): a line with the ETA on ``stream`` (stderr; in a Ray task, its worker's log: job
+    drivers keep worker output out of the job log) and,
+    with a bus ``hub``, the record with ``epochs``, ``elapsed_s`` and ``eta_s`` as JSON on
+    ``ela/<run_id>/<role>/<worker>/progress`` (what ``ela monitor`` shows). ``ELA_PROGRESS=0`` silences
+    the line, not the bus. ``close()`` ends the bus session."""
+
+    def __init__(
+        self,
+        label: str,
+        epochs: int,
+        hub: str | None = None,
+        run_id: str = "",
+        role: str = "learner",
+        worker: str = "train",
+        stream: TextIO | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self.label, self.epochs, self.clock = label, max(1, int(epochs)), clock
+        self.stream = stream if stream is not None else sys.stderr
+        self._start = clock()
+        self.bus, self.key = None, ""
+        if hub and run_id:
+            from ela.platform.bus import BusConfig, open_bus, telemetry_key
+
+            self.bus = open_bus(BusConfig.join(hub))
+            self.key = telemetry_key(run_id, role, worker, "progress")
+
+    def __call__(self, record: dict) -> None:
+        epoch = int(record["epoch"])
+        elapsed = self.clock() - self._start
+        eta = elapsed / max(1, epoch) * max(0, self.epochs - epoch)
+        if self.bus is not None:
+            message = {**record, "epochs": self.epochs, "elapsed_s": elapsed, "eta_s": eta}
+            self.bus.publish_json(self.key, {**message, "text": self.label})
+        if os.environ.get(ENV, "").strip() != "0":
+            numbers = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k != "epoch" and _is_number(v))
+            line = f"[{self.label}] epoch {epoch}/{self.epochs}: {numbers}, {_seconds(elapsed)}"
+            self.stream.write(line + (f", ETA {_seconds(eta)}" if epoch < self.epochs else "") + "\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)

@@ -219,7 +219,9 @@ class CliprtStudy(StagedJob):
         clip = resolve_clip(self.cfg.model.clip)  # "ela-sim" -> its file
         model_cfg = replace(self.cfg.model, clip=clip, action_text=action_text)
         vocabulary = load_vocabulary(self.cfg.actions)
-        result = train_cliprt(self._broad(), vocabulary, model_cfg, learner, out_path=out)
+        result = train_cliprt(
+            self._broad(), vocabulary, model_cfg, learner, out_path=out, progress=self._progress(tag + name)
+        )
         done = {"checkpoint": result.checkpoint, "history": result.history, **metrics_of(result.metrics)}
         if action_text == "language":
             model = load_cliprt(result.checkpoint)
@@ -318,8 +320,20 @@ class CliprtStudy(StagedJob):
         learner = replace(cfg, storage_path=ray_train, name=self.tag(k) + name, init_checkpoint=init,
                           seed=cfg.seed + k)  # fmt: skip
         vocabulary = load_vocabulary(self.cfg.actions)
-        result = train_cliprt(samples, vocabulary, model, learner, heldout=held, out_path=out)
+        result = train_cliprt(
+            samples,
+            vocabulary,
+            model,
+            learner,
+            heldout=held,
+            out_path=out,
+            progress=self._progress(self.tag(k) + name),
+        )
         return result.checkpoint, result.history
+
+    def _progress(self, name: str) -> dict:
+        """Where a learner publishes its epochs: this driver's bus, under the training's name."""
+        return {"hub": self.hub, "run_id": self.tracker.run_id, "name": name}
 
     def train_bc(self, samples: list[dict], model: CLIPRTConfig, out: str, k: int = 0) -> list[dict]:
         import ray

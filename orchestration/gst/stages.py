@@ -289,7 +289,19 @@ class GSTJob(IterationStages, StagedJob):
         vocab = self.store.read_json("gold/vocab.json")
         task = train_dialog_model.options(num_cpus=cfg.threads)
         metrics = ray.get(
-            task.remote(cfg, vocab, role, gold, self.regions, path, self.store, list(silver_stages), init)
+            task.remote(
+                cfg,
+                vocab,
+                role,
+                gold,
+                self.regions,
+                path,
+                self.store,
+                list(silver_stages),
+                init,
+                self.hub,
+                f"{seed_prefix(k)}{name}",
+            )
         )
         return {**metrics, "checkpoint": path}
 

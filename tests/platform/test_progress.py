@@ -73,3 +73,53 @@ def test_forced_bar_is_drawn_off_a_terminal_and_zero_is_silent(monkeypatch):
         bar.update(5)
     assert out.getvalue() == ""
     assert Progress(0, "nothing", stream=out).mode == "off"  # no work: no bar
+
+
+def test_epoch_progress_says_each_epoch_with_its_eta_and_publishes_it_on_the_bus():
+    import re
+    import time
+
+    from test_bus import free_endpoint
+
+    from ela.platform.bus import Bus, BusConfig
+    from ela.platform.progress import EpochProgress
+
+    hub, got = free_endpoint(), []
+    out, clock = io.StringIO(), Clock()
+    with Bus(BusConfig(listen=[hub])) as bus:
+        bus.subscribe("ela/run1/learner/teacher/progress", lambda m: got.append(m.json()))
+        progress = EpochProgress(
+            "train teacher", 4, hub, "run1", "learner", "teacher", stream=out, clock=clock
+        )
+        deadline = time.monotonic() + 30
+        while not got and time.monotonic() < deadline:  # the learner's session joins the hub meanwhile
+            progress({"epoch": 1, "loss": 2.5})
+            time.sleep(0.2)
+        assert got, "no progress message reached the hub"
+        clock.t += 30
+        progress({"epoch": 2, "loss": 2.0, "val_loss": 2.25})
+        deadline = time.monotonic() + 10
+        while got[-1]["epoch"] != 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        progress.close()
+    last = got[-1]
+    assert (
+        last["epoch"] == 2 and last["epochs"] == 4 and last["loss"] == 2.0 and last["text"] == "train teacher"
+    )
+    assert last["elapsed_s"] == pytest.approx(30) and last["eta_s"] == pytest.approx(30)  # 2 epochs left
+    assert re.search(
+        r"^\[train teacher\] epoch 2/4: loss 2, val_loss 2\.25, 30 s, ETA 30 s$", out.getvalue(), re.M
+    )
+
+
+def test_epoch_progress_without_a_hub_only_says_it_and_the_last_epoch_has_no_eta(monkeypatch):
+    from ela.platform.progress import EpochProgress
+
+    out, clock = io.StringIO(), Clock()
+    progress = EpochProgress("train vg", 2, stream=out, clock=clock)
+    clock.t += 5
+    progress({"epoch": 2, "loss": 0.5})
+    assert progress.bus is None and out.getvalue() == "[train vg] epoch 2/2: loss 0.5, 5 s\n"
+    monkeypatch.setenv(ENV, "0")
+    progress({"epoch": 2, "loss": 0.5})
+    assert out.getvalue().count("\n") == 1

@@ -16,6 +16,7 @@ pretraining), its logit scale and bias included.
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import shutil
 import tempfile
@@ -446,6 +447,7 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
     majority = heldout_majority(samples, heldout)
     last_good = (_cpu_copy(model), {"epoch": start})
     stopped = ""
+    progress = _epoch_progress(config.get("progress") or {}, cfg.epochs, rank)
     for epoch in range(start, cfg.epochs):
         try:
             metrics = learner.fit_epoch(samples, epoch)
@@ -463,7 +465,9 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
         if epoch + 1 == cfg.epochs:
             metrics = {**metrics, "rank_hashes": _gather_hashes(model, world), "stopped": ""}
         _report(session, model, learner, metrics, history, actions)
+        progress(history[-1])
         last_good = (_cpu_copy(model), metrics)
+    progress.close()
     if stopped:  # keep the last good weights as the run's final checkpoint, and say why
         model.load_state_dict(last_good[0])
         metrics = {**last_good[1], "stopped": stopped, "rank_hashes": _gather_hashes(model, world)}
@@ -476,6 +480,18 @@ def heldout_majority(train: list[dict], heldout: list[dict]) -> float | None:
     if not heldout or any("task" not in s for s in (*train, *heldout)):
         return None
     return float(majority_correct(train, heldout).mean())
+
+
+def _epoch_progress(spec: dict, epochs: int, rank: int):
+    """Rank 0's per-epoch progress (a log line, and the bus when ``spec`` names a hub); the others' none."""
+    from ela.platform.progress import EpochProgress
+
+    if rank != 0:
+        return EpochProgress("", epochs, stream=io.StringIO())  # rank 0 speaks for the replicas
+
+    name = str(spec.get("name") or "cliprt")
+    worker = name.replace("/", "-")
+    return EpochProgress(f"train {name}", epochs, spec.get("hub"), spec.get("run_id", ""), "learner", worker)
 
 
 def _train_task(config: dict, run_dir: str, keep: int, device: str) -> tuple[dict, str | None]:
@@ -542,6 +558,7 @@ def train_cliprt(
     cfg: LearnerConfig | None = None,
     heldout: list[dict] | None = None,
     out_path: str | Path | None = None,
+    progress: dict | None = None,
 ) -> LearnerResult:
     """Train CLIP-RT with contrastive imitation learning on Ray Train; returns a :class:`LearnerResult`.
 
@@ -553,7 +570,8 @@ def train_cliprt(
     the episodes off ``samples``.
     ``out_path``: where the final checkpoint is copied. ``cfg.init_checkpoint``: a CLIP-RT checkpoint
     to start from, checked against ``model_cfg`` here. Runs on the Ray this driver is connected to
-    (or starts one locally).
+    (or starts one locally). ``progress``: ``{"hub", "run_id", "name"}`` of the driver's bus, where
+    rank 0 publishes each epoch (``platform/progress.py`` ``EpochProgress``; a log line without it).
     """
     import ray
     from ray.train import CheckpointConfig, FailureConfig, RunConfig, ScalingConfig
@@ -586,6 +604,7 @@ def train_cliprt(
         "train_ref": ray.put(samples),
         "heldout_ref": ray.put(heldout),
         "actions": vocabulary.records(),
+        "progress": {"hub": None, "run_id": "", "name": name, **(progress or {})},
     }
     if cfg.num_workers == 1 and not cfg.ray_train:
         task = ray.remote(_train_task).options(

@@ -9,6 +9,7 @@ import torch
 
 from ela.models.decoding import SamplingConfig
 from ela.models.text import WordTokenizer
+from ela.platform.progress import EpochProgress
 from ela.platform.store import RunStore
 from ela.workers.gst.learner import DialogLearner, DialogTrainConfig
 from ela.workers.gst.roles import Questioner, Teacher, VisDialEvaluator, generate_dialogs
@@ -70,13 +71,22 @@ def train_dialog_model(
     store: RunStore | None = None,
     silver_stages: list[str] = (),
     init: str = "",
+    hub: str | None = None,
+    name: str = "",
 ) -> dict:
     """Train ``role`` on gold + the silver dialogs of ``silver_stages`` (read from the store here, so the
     driver never ships them), from the weights of checkpoint ``init`` if given; returns the learner's
-    metrics."""
+    metrics. Each epoch is a line of the job log and, with the driver's bus ``hub``, a message on
+    ``ela/<run_id>/learner/<name>/progress``."""
     silver = [d for stage in silver_stages for d in store.iter_jsonl(stage)] if silver_stages else []
     learner = DialogLearner(cfg, WordTokenizer(vocab))
-    return learner.train(role, gold, regions, out_path, silver=silver, init=init)
+    name = name or role
+    run_id = store.run_id if store is not None else ""
+    progress = EpochProgress(f"train {name}", cfg.epochs, hub, run_id, "learner", name.replace("/", "-"))
+    try:
+        return learner.train(role, gold, regions, out_path, silver=silver, init=init, progress=progress)
+    finally:
+        progress.close()
 
 
 @ray.remote(num_cpus=1)
