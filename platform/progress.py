@@ -9,10 +9,12 @@ plain line each time another tenth of the work is done, and at the end: ``[rende
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TextIO
 
 ENV = "ELA_PROGRESS"  # "1": always a bar, "0": nothing, unset: a bar on a TTY, else plain lines
@@ -167,7 +169,10 @@ class EpochProgress:
             self.bus = open_bus(BusConfig.join(hub))
             self.key = telemetry_key(run_id, role, worker, "progress")
 
-    def __call__(self, record: dict) -> None:
+    def __call__(self, record: dict, epochs: int | None = None) -> None:
+        """Say epoch ``record["epoch"]`` of ``epochs`` (default: the constructor's)."""
+        if epochs:
+            self.epochs = int(epochs)
         epoch = int(record["epoch"])
         elapsed = self.clock() - self._start
         eta = elapsed / max(1, epoch) * max(0, self.epochs - epoch)
@@ -188,3 +193,25 @@ class EpochProgress:
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+_SINK: contextvars.ContextVar[Callable[..., None] | None] = contextvars.ContextVar("ela_epochs", default=None)
+
+
+@contextlib.contextmanager
+def epochs_reported_to(sink: Callable[..., None] | None) -> Iterator[None]:
+    """Within the block, ``report_epoch`` hands each epoch to ``sink`` (an :class:`EpochProgress`):
+    for training loops several calls below the task that knows where progress goes."""
+    token = _SINK.set(sink)
+    try:
+        yield
+    finally:
+        _SINK.reset(token)
+
+
+def report_epoch(record: dict, epochs: int) -> None:
+    """A training loop's finished epoch ``record`` of ``epochs``, to the sink of
+    ``epochs_reported_to`` (nothing outside one)."""
+    sink = _SINK.get()
+    if sink is not None:
+        sink(record, epochs)

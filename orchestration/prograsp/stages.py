@@ -146,7 +146,8 @@ class PrograspJob(StagedJob):
         cfg = replace(self.cfg.train, seed=self.cfg.seed + k)
         paths = {m: self.store.path("checkpoints", f"{self.prefix(k)}{m}.pt") for m in MODULES}
         task = train_module_task.options(num_cpus=cfg.threads)  # the CPUs its torch threads use
-        refs = {m: task.remote(m, cfg, self.split_path("train"), self.features_path("train"), clip, paths[m])
+        refs = {m: task.remote(m, cfg, self.split_path("train"), self.features_path("train"), clip, paths[m],
+                               self.hub, self.tracker.run_id, f"{self.prefix(k)}{m}")
                 for m in MODULES}  # fmt: skip
         out = {}
         for module, ref in refs.items():

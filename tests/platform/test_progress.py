@@ -123,3 +123,15 @@ def test_epoch_progress_without_a_hub_only_says_it_and_the_last_epoch_has_no_eta
     monkeypatch.setenv(ENV, "0")
     progress({"epoch": 2, "loss": 0.5})
     assert out.getvalue().count("\n") == 1
+
+
+def test_a_training_loop_reports_its_epochs_to_the_sink_of_the_task_that_called_it():
+    from ela.platform.progress import EpochProgress, epochs_reported_to, report_epoch
+
+    out, clock = io.StringIO(), Clock()
+    report_epoch({"epoch": 1, "loss": 1.0}, 3)  # outside any sink: nothing happens
+    with epochs_reported_to(EpochProgress("train qgen", 1, stream=out, clock=clock)):
+        clock.t += 4
+        report_epoch({"epoch": 1, "loss": 1.0}, 3)  # the loop knows its epochs, the task its sink
+    report_epoch({"epoch": 2, "loss": 0.5}, 3)
+    assert out.getvalue() == "[train qgen] epoch 1/3: loss 1, 4 s, ETA 8 s\n"

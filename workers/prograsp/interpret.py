@@ -32,6 +32,7 @@ from ela.models.prograsp.modules import (
     relative_match,
 )
 from ela.models.text import WordTokenizer
+from ela.platform.progress import report_epoch
 from ela.sim.prograsp.sim_user import SimUser
 from ela.workers.prograsp.features import match_box
 
@@ -232,6 +233,7 @@ def fit_heldout(model: torch.nn.Module, examples: list, loss_and_hits, cfg, epoc
                 state = {k: v.detach().clone() for k, v in model.state_dict().items()}
                 best = {"loss": record["val_loss"], "epoch": epoch + 1, "state": state}
         history.append(record)
+        report_epoch(record, epochs)
     if best["state"] is not None:
         model.load_state_dict(best["state"])
     model.eval()

@@ -34,6 +34,7 @@ from ela.models.prograsp.modules import (
 from ela.models.text import WordTokenizer
 from ela.platform.checks import above, at_least, probability
 from ela.platform.imdial import IMDialRecord, read_split
+from ela.platform.progress import EpochProgress, epochs_reported_to, report_epoch
 from ela.sim.prograsp.practice import PracticeConfig, practice_records
 from ela.workers.prograsp.features import load_features, match_box, proposal_tokens, question_match
 
@@ -134,6 +135,7 @@ def train_vg(cfg: ModuleTrainConfig, records, feats, tokenizer, clip_path: str) 
             opt.step()
             losses.append(float(loss.detach()))
         history.append({"epoch": epoch + 1, "loss": float(np.mean(losses[first:]))})
+        report_epoch(history[-1], cfg.vg_epochs)
     model.eval()
     return model.checkpoint(tokenizer), {
         "examples": len(examples),
@@ -301,15 +303,29 @@ def train_dialog(
             opt.step()
             losses.append(float(loss.detach()))
         history.append({"epoch": epoch + 1, "loss": float(np.mean(losses[first:]))})
+        report_epoch(history[-1], cfg.dialog_epochs)
     model.eval()
     metrics = {"examples": len(examples), "final_loss": float(np.mean(losses[-10:])), "history": history}
     return model.checkpoint(tokenizer, role=role, match=match), metrics
 
 
 def train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features: str, clip_path: str,
-                 out_path: str) -> dict:  # fmt: skip
+                 out_path: str, hub: str | None = None, run_id: str = "",
+                 name: str = "") -> dict:  # fmt: skip
     """Train ``module`` (vg, qgen or aint) on ``train_split`` with its ``features`` file and write the
-    checkpoint to ``out_path`` (temporary name, then rename); returns its metrics and seconds."""
+    checkpoint to ``out_path`` (temporary name, then rename); returns its metrics and seconds. With the
+    driver's bus ``hub``, each epoch goes to ``ela/<run_id>/learner/<name>/progress``."""
+    name = name or module
+    progress = EpochProgress(f"train {name}", 1, hub, run_id, "learner", name.replace("/", "-"))
+    try:
+        with epochs_reported_to(progress):
+            return _train_module(module, cfg, train_split, features, clip_path, out_path)
+    finally:
+        progress.close()
+
+
+def _train_module(module: str, cfg: ModuleTrainConfig, train_split: str, features: str, clip_path: str,
+                  out_path: str) -> dict:  # fmt: skip
     if module not in MODULES:
         raise ValueError(f"train_module: module {module!r} is not one of {MODULES}")
     torch.manual_seed(cfg.seed)
