@@ -228,7 +228,7 @@ def test_prograsp_module_runs_carry_their_params_curves_and_checkpoints(no_ray: 
     from ela.orchestration.prograsp import stages
     from ela.orchestration.prograsp.config import parse
 
-    def remote(module, cfg, split, features, clip, out_path) -> dict:
+    def remote(module, cfg, split, features, clip, out_path, *bus) -> dict:  # bus: hub, run id, name
         Path(out_path).parent.mkdir(parents=True, exist_ok=True)
         Path(out_path).write_bytes(b"m")
         epochs = {"vg": cfg.vg_epochs, "qgen": cfg.dialog_epochs, "aint": cfg.aint_epochs}[module]

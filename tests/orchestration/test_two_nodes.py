@@ -28,7 +28,7 @@ def test_each_smoke_job_runs_with_its_actors_on_both_nodes(tmp_path):
     )
     assert (tmp_path / "result.json").exists(), (proc.stdout + proc.stderr)[-4000:]
     result = json.loads((tmp_path / "result.json").read_text())
-    assert len(result["nodes"]) == 2, result
+    assert len(result.get("nodes", [])) == 2, (proc.stdout + proc.stderr)[-4000:]
     for job in JOBS:
         ran = result["jobs"][job]
         assert ran["ok"], ran["log_tail"]

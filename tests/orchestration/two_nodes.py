@@ -20,10 +20,13 @@ import contextlib
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
 from pathlib import Path
+
+from ela.platform.cluster import default_temp_dir
 
 BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[2]
@@ -93,7 +96,8 @@ def main(work: Path, jobs: list[str]) -> None:
     join = [ray, "start", "--address", record["address"], "--node-ip-address", "127.0.0.1", "--num-cpus", "2"]
     # a session folder of its own: two nodes' runtime-env agents in one folder delete each other's
     # unpacked working_dir under a running driver
-    join += ["--temp-dir", str(work / "node2"), "--disable-usage-stats"]
+    node_dir = default_temp_dir(str(work / "node2"))  # short enough for Ray's unix socket paths
+    join += ["--temp-dir", node_dir, "--disable-usage-stats"]
     join += ["--dashboard-agent-listen-port", str(free_port())]
     join += ["--metrics-export-port", str(free_port()), "--runtime-env-agent-port", str(free_port())]
     worker_node = subprocess.Popen(join, cwd=REPO, env=node_env, start_new_session=True)
@@ -132,7 +136,9 @@ def main(work: Path, jobs: list[str]) -> None:
             }
     finally:
         run([ela, "cluster", "down"], env, 300)
-        stop_node(str(work / "node2"), worker_node.pid)
+        stop_node(node_dir, worker_node.pid)
+        if not node_dir.startswith(str(work)):
+            shutil.rmtree(node_dir, ignore_errors=True)
         (work / "result.json").write_text(json.dumps(result, indent=2))
 
 
