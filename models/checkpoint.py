@@ -36,7 +36,7 @@ import torch
 from fsspec.implementations.local import LocalFileSystem
 
 from ela.models.text import WordTokenizer
-from ela.platform.store import as_path, atomic_file
+from ela.platform.store import as_path, atomic_file, read_bytes
 
 FORMAT = "ela-checkpoint/2"
 KEYS = ("format", "kind", "configs", "vocabulary", "extra", "weights")  # "digest" too, since it was added
@@ -92,7 +92,7 @@ def save_checkpoint(
     vocabulary: Sequence | None = None,
     extra: Mapping[str, Any] | None = None,
 ) -> Path | str:
-    """Write one checkpoint file to ``path`` (temporary name, fsync, rename); returns ``Path(path)``.
+    """Write one checkpoint file to ``path`` (temporary name, fsync, rename); returns the path.
 
     ``weights``: a state dict (copied to the CPU). ``configs``: name -> a config dataclass or a dict
     of plain data, the arguments that rebuild the model. ``vocabulary``: the model's words or
@@ -131,8 +131,7 @@ def read_file(path: str | os.PathLike) -> Any:
     try:
         if isinstance(fs, LocalFileSystem):
             return torch.load(path, map_location="cpu", weights_only=True)
-        with fs.open(where, "rb") as f:
-            return torch.load(io.BytesIO(f.read()), map_location="cpu", weights_only=True)
+        return torch.load(io.BytesIO(read_bytes(path)), map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, ... by what is wrong
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         reason = first.split(". ")[0][:160]  # torch's first sentence; the rest is advice that does not apply

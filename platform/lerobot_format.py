@@ -93,7 +93,7 @@ class LeRobotWriter:
             import av
 
             if codec not in av.codecs_available:
-                raise ValueError(f"codec {codec!r}: not in this PyAV build (it has libsvtav1, libx264, ...?)")
+                raise ValueError(f"codec {codec!r}: this PyAV build has no such encoder")
         self.root.mkdir(parents=True, exist_ok=True)
         self.tasks: dict[str, int] = {}
         self.episodes: list[dict] = []

@@ -145,7 +145,7 @@ def read_dialogs(path: str | os.PathLike) -> list[Dialog]:
     return dialogs
 
 
-def write_dialogs(path: str | os.PathLike, dialogs: Iterable[Dialog], split: str = "train") -> Path:
+def write_dialogs(path: str | os.PathLike, dialogs: Iterable[Dialog], split: str = "train") -> Path | str:
     """Write dialogs in the v1.0 layout (questions and answers deduplicated into the index lists).
 
     The file is written to a temporary name and renamed, so a crash never leaves half a file.
@@ -231,7 +231,7 @@ def _read_dense_list(path: str | os.PathLike) -> list[DenseAnnotation]:
     return dense
 
 
-def write_dense(path: str | os.PathLike, annotations: Iterable[DenseAnnotation]) -> Path:
+def write_dense(path: str | os.PathLike, annotations: Iterable[DenseAnnotation]) -> Path | str:
     doc = [{"image_id": a.image_id, "round_id": a.round_id, "gt_relevance": a.relevance} for a in annotations]
     return _atomic_write_json(as_path(path), doc)
 

@@ -99,9 +99,14 @@ def load_frames(index: Path, record: dict, cache: dict) -> dict[str, np.ndarray]
     return {k: v[rows] for k, v in cache[npz].items()}
 
 
-def median_fps(episodes: list[dict[str, np.ndarray]]) -> int:
-    """The rate of the median recorded step, rounded (at least 1 frame per second)."""
-    steps = np.concatenate([np.diff(e["timestamps"]) for e in episodes if len(e["timestamps"]) > 1] or [[]])
+def median_fps(chosen: list[tuple[Path, dict]]) -> int:
+    """The rate of the median recorded step of the episodes, rounded (at least 1 frame per second);
+    reads only their timestamps."""
+    times = []
+    for index, record in chosen:
+        with np.load((index.parent / record["npz"]).resolve()) as data:
+            times.append(data["timestamps"][[a["row"] for a in record["actions"]]])
+    steps = np.concatenate([np.diff(t) for t in times if len(t) > 1] or [[]])
     steps = steps[np.isfinite(steps) & (steps > 0)]
     return max(1, int(round(1.0 / float(np.median(steps))))) if len(steps) else 1
 
@@ -126,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     cache: dict = {}
     first = load_frames(*chosen[0], cache)
     height, width = first["images"].shape[1:3]
-    fps = args.fps or median_fps([load_frames(i, r, {}) for i, r in chosen[:20]])
+    fps = args.fps or median_fps(chosen[:20])
     writer = LeRobotWriter(
         args.out,
         fps,

@@ -163,21 +163,23 @@ def scripted_episode(
 
 
 def episode_npz(steps: list[Step], image_size: int) -> bytes:
-    """The compact training copy of an episode: images [T, H, W, 3] uint8, proprio [T, 13], action_ids [T],
-    commands [T, 7], timestamps [T] (the module docstring)."""
-    images = (
-        np.stack([s.image for s in steps]) if steps else np.zeros((0, image_size, image_size, 3), np.uint8)
-    )
-    proprio = np.stack([s.proprio for s in steps]) if steps else np.zeros((0, 13), np.float32)
-    commands = np.stack([s.command7 for s in steps]) if steps else np.zeros((0, 7), np.float32)
+    """The compact training copy of an episode (the module docstring's npz layout)."""
+    return frames_npz([(s.image, s.proprio, s.action_id, s.command7, s.time_s) for s in steps], image_size)
+
+
+def frames_npz(rows: list[tuple], image_size: int) -> bytes:
+    """An npz of steps, each ``(image [H, W, 3] uint8, proprio [13], action id, command [7], sim time s)``:
+    images [T, H, W, 3], proprio [T, 13] float32, action_ids [T], commands [T, 7] float32, timestamps [T]
+    float64. Demonstrations and STD trajectories are stored alike."""
+    images, proprio, ids, commands, times = zip(*rows, strict=True) if rows else ([], [], [], [], [])
     buf = io.BytesIO()
     np.savez(
         buf,
-        images=images,
-        proprio=proprio,
-        action_ids=np.array([s.action_id for s in steps], np.int64),
-        commands=commands.astype(np.float32),
-        timestamps=np.array([s.time_s for s in steps], np.float64),
+        images=np.stack(images) if rows else np.zeros((0, image_size, image_size, 3), np.uint8),
+        proprio=np.stack(proprio).astype(np.float32) if rows else np.zeros((0, 13), np.float32),
+        action_ids=np.array(ids, np.int64),
+        commands=np.stack(commands).astype(np.float32) if rows else np.zeros((0, 7), np.float32),
+        timestamps=np.array(times, np.float64),
     )
     return buf.getvalue()
 

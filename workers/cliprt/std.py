@@ -18,12 +18,10 @@ Workers publish progress on the bus under ela/<run_id>/std/<worker>/progress.
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import ray
 
 from ela.platform.bus import BusConfig, open_bus, telemetry_key
@@ -31,7 +29,7 @@ from ela.platform.checks import at_least
 from ela.platform.store import RunStore
 from ela.sim.cliprt.std import StdConfig, StdTrajectory, augment_demonstration
 from ela.sim.env import TabletopEnv
-from ela.workers.cliprt.collect import read_index, write_index
+from ela.workers.cliprt.collect import frames_npz, read_index, write_index
 from ela.workers.fleet import FleetReport, run_fleet
 
 STD, STD_FRAMES = "std", "std_frames"  # run-store stages
@@ -91,21 +89,8 @@ class StdWorker:
 def trajectories_npz(trajectories: list[StdTrajectory], image_size: int) -> bytes:
     """images [N, H, W, 3] uint8, proprio [N, 13] float32, action_ids [N], commands [N, 7] float32 and
     timestamps [N] float64 (sim s) of all recorded samples in order (the layout of collect's npz)."""
-    samples = [s for t in trajectories for s in t.samples]
-    n = image_size
-    images = np.stack([s.rgb for s in samples]) if samples else np.zeros((0, n, n, 3), np.uint8)
-    proprio = np.stack([s.proprio for s in samples]) if samples else np.zeros((0, 13), np.float32)
-    commands = np.stack([s.command for s in samples]) if samples else np.zeros((0, 7), np.float32)
-    buf = io.BytesIO()
-    np.savez(
-        buf,
-        images=images,
-        proprio=proprio,
-        action_ids=np.array([s.action_id for s in samples], np.int64),
-        commands=commands.astype(np.float32),
-        timestamps=np.array([s.time_s for s in samples], np.float64),
-    )
-    return buf.getvalue()
+    rows = [(s.rgb, s.proprio, s.action_id, s.command, s.time_s) for t in trajectories for s in t.samples]
+    return frames_npz(rows, image_size)
 
 
 def trajectory_records(demo: dict, trajectories: list[StdTrajectory], npz: str, vocab: Any) -> list[dict]:
