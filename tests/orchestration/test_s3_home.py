@@ -91,9 +91,9 @@ def test_the_gst_smoke_job_runs_with_its_home_on_s3(s3_env, tmp_path):
     assert {p.rsplit("/", 1)[1] for p in fs.ls(f"{run}/checkpoints")} >= {"teacher.pt", "student-iter1.pt"}
     findings = json.loads(fs.cat_file(f"{run}/report/findings.json"))
     assert findings["rows"] and all(r["verdict"] for r in findings["rows"])
-    mlflow.set_tracking_uri(env["MLFLOW_TRACKING_URI"])
-    parent = mlflow.get_run(run_id)
+    client = mlflow.MlflowClient(tracking_uri=env["MLFLOW_TRACKING_URI"])  # not the process-wide URI
+    parent = client.get_run(run_id)
     assert parent.info.status == "FINISHED"
     assert parent.info.artifact_uri.startswith(f"s3://{BUCKET}/ela/mlartifacts/")
-    assert "report" in {a.path for a in mlflow.MlflowClient().list_artifacts(run_id)}
+    assert "report" in {a.path for a in client.list_artifacts(run_id)}
     assert fs.ls(parent.info.artifact_uri.removeprefix("s3://") + "/report")
