@@ -103,9 +103,14 @@ class JobStopped(KeyboardInterrupt):
     ``except Exception`` in a stage does not swallow it and every MLflow run it unwinds ends KILLED."""
 
 
+_STOPPED_BY: list[str] = []  # the signal that stopped this driver: Ray's ray.get turns JobStopped into a bare
+# KeyboardInterrupt when the signal lands while it waits, so the reason is kept here too
+
+
 def _stop_on_sigterm(signum: int, frame: Any) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one stop is enough: let the runs end undisturbed
-    raise JobStopped(f"stopped by {signal.Signals(signum).name}")
+    _STOPPED_BY.append(f"stopped by {signal.Signals(signum).name}")
+    raise JobStopped(_STOPPED_BY[-1])
 
 
 class StagedJob:
@@ -154,7 +159,8 @@ class StagedJob:
             self.tracker.end("FINISHED" if ok else "KILLED" if stopped else "FAILED")
             if stopped and not self.finished:
                 self.say(
-                    f"{str(exc) or 'interrupted'}: runs ended KILLED; resume={self.tracker.run_id} continues"
+                    f"{str(exc) or (_STOPPED_BY or ['interrupted'])[-1]}: runs ended KILLED; "
+                    f"resume={self.tracker.run_id} continues"
                 )
         finally:
             self.bus.close()
@@ -361,7 +367,9 @@ def run_job(job: type[StagedJob], parse: Callable[[list[str]], Any], argv: list[
     try:
         with running:
             running.run()
-    except JobStopped:
+    except KeyboardInterrupt:  # JobStopped, or the bare one Ray's ray.get makes of it
+        if not _STOPPED_BY:
+            raise  # a Ctrl-C: Python's own exit, with its traceback
         return 128 + signal.SIGTERM
     except ResumeError as e:  # a finished run that would need a new stage
         return _refused(job, e)

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 BIN = Path(sys.executable).parent  # the venv's bin: ela, ray, python
@@ -62,14 +63,32 @@ class JobCluster:
         """The environment of a submitter whose ELA_HOME is ``home`` (and who holds the cluster's token)."""
         return job_env(home, self.root, token=self.token)
 
+    def _submit_cmd(self, driver: list[str], home: Path, *options: str) -> list[str]:
+        address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
+        runtime_env = run_ok([ELA, "cluster", "runtime-env"], self.env_for(home), 60).strip()
+        return [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
+                "--runtime-env-json", runtime_env, *options, "--", "python", *driver]  # fmt: skip
+
     def submit(self, driver: list[str], home: Path, timeout: float) -> str:
         """`ray job submit` of ``python *driver`` with the repo as working dir and the runtime env of a
         submitter at ``home``; asserts the job succeeded within ``timeout`` seconds and returns its log."""
+        return run_ok(self._submit_cmd(driver, home), self.env_for(home), timeout)
+
+    def start(self, driver: list[str], home: Path) -> str:
+        """:meth:`submit` without waiting for the job: returns its submission id."""
+        job_id = f"ela-test-{uuid.uuid4().hex[:12]}"
+        run_ok(
+            self._submit_cmd(driver, home, "--no-wait", "--submission-id", job_id), self.env_for(home), 120
+        )
+        return job_id
+
+    def job(self, verb: str, job_id: str, timeout: float = 120) -> str:
+        """`ray job <verb> <job_id>` (stop, status, logs) on the cluster; returns what it printed."""
         address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
-        runtime_env = run_ok([ELA, "cluster", "runtime-env"], self.env_for(home), 60).strip()
-        submit = [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
-                  "--runtime-env-json", runtime_env, "--", "python", *driver]  # fmt: skip
-        return run_ok(submit, self.env_for(home), timeout)
+        return run_ok([str(BIN / "ray"), "job", verb, "--address", address, job_id], self.env, timeout)
+
+    def is_running(self, job_id: str) -> bool:
+        return any(s in self.job("status", job_id) for s in ("PENDING", "RUNNING"))
 
 
 def kill_after_stage(

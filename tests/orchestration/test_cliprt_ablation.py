@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faults import WorkerKiller, assert_same_results, wait_for_stage
+from jobs import BIN, interrupt_after
 from mlflow.tracking import MlflowClient
 
 from ela.models.cliprt.model import read_cliprt
@@ -197,8 +199,8 @@ def test_an_index_pointing_at_missing_episodes_names_them(ela_home, tmp_path, ra
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1500)  # the study, then its resubmission: 470 s on a slow 2-core machine
-def test_smoke_study_through_ray_job_submit(tmp_path: Path, job_cluster) -> None:
+@pytest.mark.timeout(2400)  # the study, its resubmission, then three attempts of the faulty one
+def test_smoke_study_through_ray_job_submit_and_a_fault_campaign(tmp_path: Path, job_cluster) -> None:
     home = tmp_path / "home"
     driver = ["orchestration/cliprt_ablation.py", "preset=smoke", "telemetry=false"]
     log = job_cluster.submit(driver, home, 900)
@@ -313,3 +315,26 @@ def test_smoke_study_through_ray_job_submit(tmp_path: Path, job_cluster) -> None
     names = [r.info.run_name for r in runs]
     assert all(names.count(stage) == 1 for stage in ("pretrain", "pretrain_action", *VARIANTS))
     assert client.get_run(parent).info.status == "FINISHED"
+
+    # Issue 21, item 7: the same study hit by faults holds what this uninterrupted one holds. A collector
+    # and an STD worker SIGKILLed mid-shard, then the driver SIGKILLed (with its in-process Ray) once the
+    # backbone is pretrained; resumed through `ray job submit`, an evaluator actor killed mid-trial, then
+    # `ray job stop` once CLIP-RT-Action is evaluated; resumed once more to its end.
+    faulty = tmp_path / "faulty"
+    cmd, env = [str(BIN / "python"), *driver], job_cluster.env_for(faulty)
+    with WorkerKiller("Collector", "StdWorker") as killer:
+        state_file, _ = interrupt_after(cmd, env, faulty, "pretrain", tmp_path / "first.log", timeout=600)
+    first = (tmp_path / "first.log").read_text()
+    assert set(killer.killed) == {"Collector", "StdWorker"}, first[-3000:]
+    assert first.count("; replacing it") == 2, first[-3000:]  # each fleet replaced its dead actor
+    resume = [*driver, f"resume={state_file.parent.name}"]
+    with WorkerKiller("SimEvaluator") as killer:
+        job_id = job_cluster.start(resume, faulty)
+        wait_for_stage(faulty, "cliprt_action", 600, alive=lambda: job_cluster.is_running(job_id))
+    job_cluster.job("stop", job_id, timeout=300)
+    stopped = job_cluster.job("logs", job_id)
+    assert set(killer.killed) == {"SimEvaluator"} and "; replacing it" in stopped, stopped[-3000:]
+    assert "pretrain: done earlier, skipped" in stopped and "stopped by SIGTERM" in stopped, stopped[-3000:]
+    log = job_cluster.submit(resume, faulty, 900)
+    assert "cliprt_action: done earlier, skipped" in log and "findings: cliprt" in log
+    assert_same_results(faulty, home, "cliprt")

@@ -1,6 +1,7 @@
-"""The GST job end to end on the smoke preset: a driver killed mid-job, then resumed in the same MLflow
-run through `ray job submit` on the cluster that `ela cluster up` started; the finished run resumed once
-more recomputes its findings and adds no run, and refuses another config."""
+"""The GST job end to end on the smoke preset, through a fault campaign: actors and the driver killed, the
+job stopped, resumed in the same MLflow run through `ray job submit` on the cluster that `ela cluster up`
+started, and compared with an uninterrupted run; the finished run resumed once more recomputes its
+findings and adds no run, and refuses another config."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from faults import WorkerKiller, assert_same_results, wait_for_stage
 from jobs import BIN, REPO, interrupt_after
 from mlflow.tracking import MlflowClient
 
@@ -23,23 +25,48 @@ def _runs(home: Path) -> dict:
 
 
 @pytest.mark.slow
-def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Path, job_cluster) -> None:
-    """The driver is SIGKILLed (with its in-process Ray) once the teacher is trained; the same run is then
-    resumed through `ray job submit` on the cluster: the finished stages are skipped and the rest finish
-    in the same MLflow run, with every stage, shard and artifact of a whole job."""
+@pytest.mark.timeout(1500)  # an uninterrupted run, then three attempts of the faulty one
+def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_holds(
+    tmp_path: Path, job_cluster
+) -> None:
+    """Issue 21, item 7. The run is hit by every fault a user's cluster deals out: a scene and a region
+    actor SIGKILLed mid-shard, then the driver SIGKILLed (with its in-process Ray) once the teacher is
+    trained; resumed through `ray job submit`, a generator actor killed mid-shard, then `ray job stop`
+    inside the first iteration; resumed once more, it finishes in the same MLflow run with every stage,
+    shard and artifact of a whole job, and the same shards and metrics as an uninterrupted run."""
+    clean = tmp_path / "clean"
+    job_cluster.submit(["orchestration/gst_iter.py", "preset=smoke", "telemetry=false"], clean, timeout=600)
+
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
     cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
-    state_file, before = interrupt_after(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
+    with WorkerKiller("SceneWorker", "RegionWorker") as killer:
+        state_file, before = interrupt_after(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
+    first = (tmp_path / "first.log").read_text()
+    assert set(killer.killed) == {"SceneWorker", "RegionWorker"}, first[-3000:]
+    assert first.count("; replacing it") == 2, first[-3000:]  # each fleet replaced its dead actor
     run_id = state_file.parent.name
     assert "iter1/evaluate" not in before
 
     driver = ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false", f"resume={run_id}"]
+    with WorkerKiller("GenerationWorker") as killer:
+        job_id = job_cluster.start(driver, home)
+        wait_for_stage(home, "iter1/student", 400, alive=lambda: job_cluster.is_running(job_id))
+    job_cluster.job("stop", job_id, timeout=300)
+    stopped = job_cluster.job("logs", job_id)
+    assert set(killer.killed) == {"GenerationWorker"} and "; replacing it" in stopped, stopped[-3000:]
+    assert "teacher: done earlier, skipped" in stopped and "stopped by SIGTERM" in stopped, stopped[-3000:]
+    assert MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db").get_run(run_id).info.status == "KILLED"
+    middle = json.loads(state_file.read_text())
+    assert "iter1/student" in middle and "iter1" not in middle  # stopped inside the iteration
+
     log = job_cluster.submit(driver, home, timeout=600)
     assert "teacher: done earlier, skipped" in log and "scenes: done earlier, skipped" in log
+    assert "iter1/student: done earlier, skipped" in log
     assert "student-iter1" in log and "NDCG" in log
     after = json.loads(state_file.read_text())
     assert "iter1/evaluate" in after and after["teacher"] == before["teacher"]
+    assert_same_results(home, clean, "gst")
     client, runs = _runs(home)
     parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
     assert [p.info.run_id for p in parents] == [run_id] and parents[0].info.status == "FINISHED"
@@ -91,7 +118,7 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     assert rows["t3.2/ndcg"]["n"] == 80 and rows["fig3.3/fgsm"]["n"] == 8
     assert rows["t3.2/no-ppl"]["verdict"] == "missing" and "findings.no_ppl" in rows["t3.2/no-ppl"]["reason"]
     assert (Path(store.root) / "report" / "units.json").exists()
-    assert "offline check: teacher - answer prior NDCG" in log
+    assert "offline check: teacher - answer prior NDCG" in stopped  # the attempt that ran check/teacher
     # the job's log ends with the findings table: after its title, only the table and Ray's job footer
     tail = log[log.rindex("findings: gst") :]
     assert all(id in tail for id in CLAIMS)

@@ -140,9 +140,10 @@ def test_a_job_whose_hub_port_is_taken_says_on_stderr_that_telemetry_is_off(ela_
     assert f"ela: telemetry OFF: the bus cannot listen on {endpoint}: the port is taken" in err
 
 
-# A driver run by `ray job submit`: stage "long" waits for `ray job stop`, unless it is resumed.
+# A driver run by `ray job submit`: stage "long" waits for `ray job stop` (WAIT), unless it is resumed.
 STOPPABLE = r"""
 import sys, time
+import ray
 from dataclasses import dataclass
 from ela.orchestration.job import JobConfig, StagedJob, run_job
 
@@ -162,18 +163,29 @@ class StopJob(StagedJob):
         if self.cfg.resume:
             return {"resumed": 1}
         print("in long", self.tracker.run_id, flush=True)
-        time.sleep(300)
+        WAIT
         return {"resumed": 0}
+
+@ray.remote
+def nap():
+    time.sleep(300)
 
 sys.exit(run_job(StopJob, lambda argv: StopConfig(resume=argv[0] if argv else "")))
 """
 
 
 @pytest.mark.slow  # two driver subprocesses
-def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path, ray_local) -> None:
+@pytest.mark.parametrize("wait", ["time.sleep(300)", "ray.get(nap.remote())"])  # in Python; inside Ray
+def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path, ray_local, wait) -> None:
     env = {**os.environ, "RAY_ADDRESS": ray_local.get_runtime_context().gcs_address}
+    script = STOPPABLE.replace("WAIT", wait)
     proc = subprocess.Popen(
-        [sys.executable, "-c", STOPPABLE], env=env, stdout=subprocess.PIPE, text=True, cwd=ela_home
+        [sys.executable, "-c", script],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ela_home,
     )
     try:
         lines = []
@@ -182,8 +194,9 @@ def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path
             assert line, f"the driver ended before stage long: {lines}"
             lines.append(line)
         run_id = lines[-1].split()[-1]
+        time.sleep(2)  # well inside the wait
         proc.send_signal(signal.SIGTERM)  # what `ray job stop` sends
-        out, _ = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -203,8 +216,9 @@ def test_sigterm_ends_the_runs_killed_and_a_resume_continues_them(ela_home: Path
     killed = stages["long"][0]
     assert proc.returncode == 128 + signal.SIGTERM
     assert f"[stop] stopped by SIGTERM: runs ended KILLED; resume={run_id} continues" in out
+    assert "Traceback" not in err, err  # a stop, not a crash
 
-    again = subprocess.run([sys.executable, "-c", STOPPABLE, run_id], env=env, cwd=ela_home, timeout=120)
+    again = subprocess.run([sys.executable, "-c", script, run_id], env=env, cwd=ela_home, timeout=120)
     assert again.returncode == 0
     status, stages = runs()
     assert status == "FINISHED" and stages == {"first": stages["first"], "long": (killed, "FINISHED")}

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faults import WorkerKiller, assert_same_results, wait_for_stage
 from jobs import BIN, interrupt_after
 from mlflow.tracking import MlflowClient
 from rich.console import Console
@@ -272,24 +273,48 @@ def test_online_table_splits_ambiguous_and_non_ambiguous_scenes() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # the killed first attempt (up to 600 s), then the resumed job with two seeds
-def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Path, job_cluster) -> None:
-    """SIGKILL the driver (and its in-process Ray) once the first seed's modules are trained, then resume
-    the run through `ray job submit` on the cluster: the finished stages are skipped, the rest (the second
-    training seed too) finish in the same MLflow run, and the run holds every stage, table and artifact of
-    a whole job, with findings pooled over both seeds."""
+@pytest.mark.timeout(2400)  # an uninterrupted run, then three attempts of the faulty one, with two seeds
+def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_holds(
+    tmp_path: Path, job_cluster
+) -> None:
+    """Issue 21, item 7. A feature task and a training task SIGKILLed as they run, then the driver
+    SIGKILLed (with its in-process Ray) once the first seed's modules are trained; resumed through
+    `ray job submit`, an offline and an online evaluator actor killed mid-shard, then `ray job stop` once
+    the first seed's online episodes are done; resumed once more, the finished stages are skipped, the
+    rest (the second training seed too) finish in the same MLflow run, which holds every stage, table and
+    artifact of a whole job, with findings pooled over both seeds, and the same shards and metrics as an
+    uninterrupted run."""
+    driver = ["orchestration/prograsp_eval.py", "preset=smoke", "seeds=2"]
+    clean = tmp_path / "clean"
+    job_cluster.submit(driver, clean, 900)
+
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
-    cmd = [str(BIN / "python"), "orchestration/prograsp_eval.py", "preset=smoke", "seeds=2"]
-    state_file, before = interrupt_after(cmd, env, home, "train", tmp_path / "first.log", timeout=600)
+    with WorkerKiller("encode_split", "train_module") as killer:  # tasks: Ray runs them again
+        state_file, before = interrupt_after(
+            [str(BIN / "python"), *driver], env, home, "train", tmp_path / "first.log", timeout=600
+        )
+    first = (tmp_path / "first.log").read_text()
+    assert set(killer.killed) == {"encode_split", "train_module"}, first[-3000:]
     run_id = state_file.parent.name
     assert "online" not in before
     vg = Path(before["train"]["vg"])
     trained_at = vg.stat().st_mtime_ns
 
-    log = job_cluster.submit(
-        ["orchestration/prograsp_eval.py", "preset=smoke", "seeds=2", f"resume={run_id}"], home, 900
-    )
+    driver.append(f"resume={run_id}")
+    with WorkerKiller("PrograspEvaluator", "PrograspOnlineEvaluator") as killer:
+        job_id = job_cluster.start(driver, home)
+        wait_for_stage(home, "online", 600, alive=lambda: job_cluster.is_running(job_id))
+    job_cluster.job("stop", job_id, timeout=300)
+    stopped = job_cluster.job("logs", job_id)
+    assert set(killer.killed) == {"PrograspEvaluator", "PrograspOnlineEvaluator"}, stopped[-3000:]
+    died = stopped.count("A worker died or was killed while executing a task")  # Ray restarts these actors
+    assert died == 2 and "stopped by SIGTERM" in stopped, stopped[-3000:]
+    assert MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db").get_run(run_id).info.status == "KILLED"
+    assert "seed1/online" not in json.loads(state_file.read_text())  # stopped inside the second seed
+
+    log = job_cluster.submit(driver, home, 900)
+    assert "online: done earlier, skipped" in log
     for stage in ("data", "clip", "features", "train"):
         assert f"{stage}: done earlier, skipped" in log
     assert "(resumed)" in log
@@ -328,7 +353,7 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     check = stages["check"].data.metrics
     assert check["rounds"] > 0 and 0.0 < check["vg_chance"] < 1.0 and 0.0 < check["aint_chance"] <= 1.0
     assert 0.0 <= check["vg_top1"] <= 1.0 and 0.0 <= check["aint_target"] <= 1.0
-    assert "check (seed 0): VG top-1 proposal = target" in log and "check (seed 0): A-int" in log
+    assert "check (seed 0): VG top-1 proposal = target" in stopped and "check (seed 0): A-int" in stopped
     val = children(stages["eval-val"].info.run_id)
     assert set(val) == {"PROGrasp", "LiteralGrasp", "A-int-only", "SilentGrasp", "Random proposal",
                         "Random candidate", "GDH", "Upper bound"}  # fmt: skip
@@ -383,6 +408,7 @@ def test_smoke_job_interrupted_then_resumed_through_ray_job_submit(tmp_path: Pat
     assert len(list(store.iter_jsonl("online/seed1/episodes"))) == 8
     assert store.exists("outcomes/seed1/val.json")
     assert all(r["seeds"] == 2 and r["test"] == SEED_BOOTSTRAP for r in findings["rows"])
+    assert_same_results(home, clean, "prograsp")
 
 
 def test_the_job_pools_every_seeds_outcomes_and_says_what_is_missing(tmp_path: Path) -> None:
