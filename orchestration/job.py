@@ -103,16 +103,6 @@ class JobStopped(KeyboardInterrupt):
     ``except Exception`` in a stage does not swallow it and every MLflow run it unwinds ends KILLED."""
 
 
-_STOPPED_BY: list[str] = []  # the signal that stopped this driver: Ray's ray.get turns JobStopped into a bare
-# KeyboardInterrupt when the signal lands while it waits, so the reason is kept here too
-
-
-def _stop_on_sigterm(signum: int, frame: Any) -> None:
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one stop is enough: let the runs end undisturbed
-    _STOPPED_BY.append(f"stopped by {signal.Signals(signum).name}")
-    raise JobStopped(_STOPPED_BY[-1])
-
-
 class StagedJob:
     """A job's run directory, MLflow runs, resume state, bus progress and summary (module docstring).
 
@@ -142,6 +132,9 @@ class StagedJob:
         self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
         self._started = time.perf_counter()
         self._sigterm: Any = None  # the SIGTERM handler before this job's, restored when it ends
+        # why the job was stopped ("stopped by SIGTERM"), kept here too: when the signal lands inside
+        # ray.get, Ray turns the handler's JobStopped into a bare KeyboardInterrupt
+        self.stopped_by = ""
         resumed = (
             " (resumed, finished earlier: only its report is made again)" if self.finished else " (resumed)"
         )
@@ -149,7 +142,7 @@ class StagedJob:
 
     def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
-            self._sigterm = signal.signal(signal.SIGTERM, _stop_on_sigterm)
+            self._sigterm = signal.signal(signal.SIGTERM, self._stop_on_sigterm)
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -159,7 +152,7 @@ class StagedJob:
             self.tracker.end("FINISHED" if ok else "KILLED" if stopped else "FAILED")
             if stopped and not self.finished:
                 self.say(
-                    f"{str(exc) or (_STOPPED_BY or ['interrupted'])[-1]}: runs ended KILLED; "
+                    f"{self.stopped_by or 'interrupted'}: runs ended KILLED; "
                     f"resume={self.tracker.run_id} continues"
                 )
         finally:
@@ -167,6 +160,11 @@ class StagedJob:
             if self._sigterm is not None:
                 signal.signal(signal.SIGTERM, self._sigterm)
                 self._sigterm = None
+
+    def _stop_on_sigterm(self, signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # one stop is enough: let the runs end undisturbed
+        self.stopped_by = f"stopped by {signal.Signals(signum).name}"
+        raise JobStopped(self.stopped_by)
 
     @property
     def hub(self) -> str | None:
@@ -368,7 +366,7 @@ def run_job(job: type[StagedJob], parse: Callable[[list[str]], Any], argv: list[
         with running:
             running.run()
     except KeyboardInterrupt:  # JobStopped, or the bare one Ray's ray.get makes of it
-        if not _STOPPED_BY:
+        if not running.stopped_by:
             raise  # a Ctrl-C: Python's own exit, with its traceback
         return 128 + signal.SIGTERM
     except ResumeError as e:  # a finished run that would need a new stage

@@ -1,7 +1,7 @@
-"""The fault campaign's tools (issue 21, item 7): kill actors of a running job from outside, as a crashed
-worker would die, and read a finished run's results without what may differ between two correct runs
-(wall-clock times, actor restarts, the run id in topic names), so a run that survived faults can be
-compared with an uninterrupted one."""
+"""The fault campaign's tools (issue 21, item 7): kill Ray workers of a running job from outside, as a
+crashed worker would die, stop the job mid-stage, and read a finished run's results without what may
+differ between two correct runs (wall-clock times, actor restarts, the run id in topic names), so a run
+that survived faults can be compared with an uninterrupted one."""
 
 from __future__ import annotations
 
@@ -11,13 +11,15 @@ import re
 import signal
 import threading
 import time
+import warnings
 from pathlib import Path
 
-from mcap.reader import make_reader
+from jobs import interrupt_after
 from mlflow.tracking import MlflowClient
 
 from ela.orchestration.findings import JSON_NAME
 from ela.platform.cluster import _psutil
+from ela.platform.recorder import TruncatedRecording, read_messages
 from ela.platform.store import RunStore, list_runs
 
 psutil = _psutil()  # the copy Ray vendors
@@ -77,6 +79,26 @@ def wait_for_stage(home: Path, stage: str, timeout: float, alive=lambda: True) -
     raise TimeoutError(f"stage {stage!r} not finished under {home} (waited up to {timeout:.0f} s)")
 
 
+def crash_after_stage(cmd: list[str], env: dict, home: Path, stage: str, log: Path, *kill: str) -> tuple:
+    """Run the driver ``cmd`` in this process's session (jobs.interrupt_after), SIGKILL the first running
+    worker of each name in ``kill``, then the driver with its in-process Ray once ``stage`` is finished;
+    returns (the run's state file, its content then, the workers killed, the driver's output)."""
+    with WorkerKiller(*kill) as killer:
+        state_file, before = interrupt_after(cmd, env, home, stage, log, timeout=600)
+    return state_file, before, killer.killed, log.read_text()
+
+
+def stop_in_stage(cluster, driver: list[str], home: Path, stage: str, *kill: str) -> tuple[dict, str]:
+    """Submit ``driver`` to ``cluster`` (a jobs.JobCluster) without waiting, SIGKILL the first running
+    worker of each name in ``kill`` (:class:`WorkerKiller`), and `ray job stop` the job once the run under
+    ``home`` has finished ``stage``; returns (the workers killed, the job's log)."""
+    with WorkerKiller(*kill) as killer:
+        job_id = cluster.start(driver, home)
+        wait_for_stage(home, stage, 600, alive=lambda: cluster.is_running(job_id))
+    cluster.job("stop", job_id, timeout=300)
+    return killer.killed, cluster.job("logs", job_id)
+
+
 def _without_timing(value):
     if isinstance(value, dict):
         return {k: _without_timing(v) for k, v in value.items() if not TIMING.search(k)}
@@ -85,17 +107,17 @@ def _without_timing(value):
     return value
 
 
-def _mcap_messages(data: bytes, run_id: str) -> list[tuple[str, int]]:
-    """(topic with the run id replaced, log time) of every message: the sim's clock, not the wall's."""
-    import io
-
-    reader = make_reader(io.BytesIO(data))
-    return [(c.topic.replace(run_id, "<run>"), m.log_time) for _, c, m in reader.iter_messages()]
+def _mcap_messages(path: str, run_id: str) -> list[tuple[str, str, int]]:
+    """(topic with the run id replaced, schema, log time) of every message: the sim's clock, not the
+    wall's (the payloads carry wall time); a cut file is an error here, not a warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TruncatedRecording)
+        return [(m.topic.replace(run_id, "<run>"), m.schema_name, m.log_time_ns) for m in read_messages(path)]
 
 
 def shard_results(home: Path) -> dict[str, list]:
     """Every finished shard of the one run under ``home``, per stage in index order: jsonl records
-    without timing fields, MCAP messages as (topic, sim time), other files by their sha256."""
+    without timing fields, MCAP messages as (topic, schema, sim time), other files by their sha256."""
     (run_id,) = list_runs(str(home))
     store = RunStore(run_id, home=str(home))
     out = {}
@@ -106,7 +128,7 @@ def shard_results(home: Path) -> dict[str, list]:
             if name.endswith(".jsonl"):
                 rows.append((index, _without_timing(store.read_jsonl(stage, index))))
             elif name.endswith(".mcap"):
-                rows.append((index, _mcap_messages(store.read_shard(stage, index), run_id)))
+                rows.append((index, _mcap_messages(name, run_id)))
             else:
                 rows.append((index, entry["sha256"]))
         out[stage] = rows
@@ -127,12 +149,12 @@ def run_metrics(home: Path, experiment: str) -> dict[str, dict[str, float]]:
             run = by_id[run.data.tags["mlflow.parentRunId"]]
         return "/".join(reversed(names)) or "."
 
-    def kept(key: str, value: float) -> bool:
+    def kept(key: str) -> bool:
         return not TIMING.search(key) and key.split("/")[-1] not in FAULT_ONLY
 
     out = {}
     for run in runs:
-        metrics = {k: "nan" if math.isnan(v) else v for k, v in run.data.metrics.items() if kept(k, v)}
+        metrics = {k: "nan" if math.isnan(v) else v for k, v in run.data.metrics.items() if kept(k)}
         assert path(run) not in out, f"two MLflow runs at {path(run)!r}"
         out[path(run)] = metrics
     return out

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faults import WorkerKiller, assert_same_results, wait_for_stage
-from jobs import BIN, interrupt_after
+from faults import assert_same_results, crash_after_stage, stop_in_stage
+from jobs import BIN
 from mlflow.tracking import MlflowClient
 
 from ela.models.cliprt.model import read_cliprt
@@ -322,18 +322,15 @@ def test_smoke_study_through_ray_job_submit_and_a_fault_campaign(tmp_path: Path,
     # `ray job stop` once CLIP-RT-Action is evaluated; resumed once more to its end.
     faulty = tmp_path / "faulty"
     cmd, env = [str(BIN / "python"), *driver], job_cluster.env_for(faulty)
-    with WorkerKiller("Collector", "StdWorker") as killer:
-        state_file, _ = interrupt_after(cmd, env, faulty, "pretrain", tmp_path / "first.log", timeout=600)
-    first = (tmp_path / "first.log").read_text()
-    assert set(killer.killed) == {"Collector", "StdWorker"}, first[-3000:]
+    log = tmp_path / "first.log"
+    state_file, _, killed, first = crash_after_stage(
+        cmd, env, faulty, "pretrain", log, "Collector", "StdWorker"
+    )
+    assert set(killed) == {"Collector", "StdWorker"}, first[-3000:]
     assert first.count("; replacing it") == 2, first[-3000:]  # each fleet replaced its dead actor
     resume = [*driver, f"resume={state_file.parent.name}"]
-    with WorkerKiller("SimEvaluator") as killer:
-        job_id = job_cluster.start(resume, faulty)
-        wait_for_stage(faulty, "cliprt_action", 600, alive=lambda: job_cluster.is_running(job_id))
-    job_cluster.job("stop", job_id, timeout=300)
-    stopped = job_cluster.job("logs", job_id)
-    assert set(killer.killed) == {"SimEvaluator"} and "; replacing it" in stopped, stopped[-3000:]
+    killed, stopped = stop_in_stage(job_cluster, resume, faulty, "cliprt_action", "SimEvaluator")
+    assert set(killed) == {"SimEvaluator"} and "; replacing it" in stopped, stopped[-3000:]
     assert "pretrain: done earlier, skipped" in stopped and "stopped by SIGTERM" in stopped, stopped[-3000:]
     log = job_cluster.submit(resume, faulty, 900)
     assert "cliprt_action: done earlier, skipped" in log and "findings: cliprt" in log

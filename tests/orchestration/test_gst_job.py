@@ -10,8 +10,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from faults import WorkerKiller, assert_same_results, wait_for_stage
-from jobs import BIN, REPO, interrupt_after
+from faults import assert_same_results, crash_after_stage, stop_in_stage
+from jobs import BIN, REPO
 from mlflow.tracking import MlflowClient
 
 from ela.orchestration.gst.findings import CLAIMS
@@ -40,21 +40,18 @@ def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_hold
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
     cmd = [str(BIN / "python"), "orchestration/gst_iter.py", "preset=smoke", "telemetry=false"]
-    with WorkerKiller("SceneWorker", "RegionWorker") as killer:
-        state_file, before = interrupt_after(cmd, env, home, "teacher", tmp_path / "first.log", timeout=400)
-    first = (tmp_path / "first.log").read_text()
-    assert set(killer.killed) == {"SceneWorker", "RegionWorker"}, first[-3000:]
+    log = tmp_path / "first.log"
+    state_file, before, killed, first = crash_after_stage(
+        cmd, env, home, "teacher", log, "SceneWorker", "RegionWorker"
+    )
+    assert set(killed) == {"SceneWorker", "RegionWorker"}, first[-3000:]
     assert first.count("; replacing it") == 2, first[-3000:]  # each fleet replaced its dead actor
     run_id = state_file.parent.name
     assert "iter1/evaluate" not in before
 
     driver = ["orchestration/gst_iter.py", "preset=smoke", "telemetry=false", f"resume={run_id}"]
-    with WorkerKiller("GenerationWorker") as killer:
-        job_id = job_cluster.start(driver, home)
-        wait_for_stage(home, "iter1/student", 400, alive=lambda: job_cluster.is_running(job_id))
-    job_cluster.job("stop", job_id, timeout=300)
-    stopped = job_cluster.job("logs", job_id)
-    assert set(killer.killed) == {"GenerationWorker"} and "; replacing it" in stopped, stopped[-3000:]
+    killed, stopped = stop_in_stage(job_cluster, driver, home, "iter1/student", "GenerationWorker")
+    assert set(killed) == {"GenerationWorker"} and "; replacing it" in stopped, stopped[-3000:]
     assert "teacher: done earlier, skipped" in stopped and "stopped by SIGTERM" in stopped, stopped[-3000:]
     assert MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db").get_run(run_id).info.status == "KILLED"
     middle = json.loads(state_file.read_text())

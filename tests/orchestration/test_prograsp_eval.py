@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faults import WorkerKiller, assert_same_results, wait_for_stage
-from jobs import BIN, interrupt_after
+from faults import assert_same_results, crash_after_stage, stop_in_stage
+from jobs import BIN
 from mlflow.tracking import MlflowClient
 from rich.console import Console
 
@@ -290,24 +290,19 @@ def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_hold
 
     home = tmp_path / "home"
     env = job_cluster.env_for(home)
-    with WorkerKiller("encode_split", "train_module") as killer:  # tasks: Ray runs them again
-        state_file, before = interrupt_after(
-            [str(BIN / "python"), *driver], env, home, "train", tmp_path / "first.log", timeout=600
-        )
-    first = (tmp_path / "first.log").read_text()
-    assert set(killer.killed) == {"encode_split", "train_module"}, first[-3000:]
+    tasks = ("encode_split", "train_module")  # Ray runs a killed task again
+    cmd, log = [str(BIN / "python"), *driver], tmp_path / "first.log"
+    state_file, before, killed, first = crash_after_stage(cmd, env, home, "train", log, *tasks)
+    assert set(killed) == set(tasks), first[-3000:]
     run_id = state_file.parent.name
     assert "online" not in before
     vg = Path(before["train"]["vg"])
     trained_at = vg.stat().st_mtime_ns
 
     driver.append(f"resume={run_id}")
-    with WorkerKiller("PrograspEvaluator", "PrograspOnlineEvaluator") as killer:
-        job_id = job_cluster.start(driver, home)
-        wait_for_stage(home, "online", 600, alive=lambda: job_cluster.is_running(job_id))
-    job_cluster.job("stop", job_id, timeout=300)
-    stopped = job_cluster.job("logs", job_id)
-    assert set(killer.killed) == {"PrograspEvaluator", "PrograspOnlineEvaluator"}, stopped[-3000:]
+    evaluators = ("PrograspEvaluator", "PrograspOnlineEvaluator")
+    killed, stopped = stop_in_stage(job_cluster, driver, home, "online", *evaluators)
+    assert set(killed) == set(evaluators), stopped[-3000:]
     died = stopped.count("A worker died or was killed while executing a task")  # Ray restarts these actors
     assert died == 2 and "stopped by SIGTERM" in stopped, stopped[-3000:]
     assert MlflowClient(tracking_uri=f"sqlite:///{home}/mlflow.db").get_run(run_id).info.status == "KILLED"
