@@ -62,6 +62,9 @@ class AnswerScorerConfig:
     vocab_size: int  # words of the bag-of-words encoders (specials included)
     hidden: int = 128  # width of the scorer
     dropout: float = 0.1  # dropout before the refer logit
+    # refer also reads the CLIP's zero-shot belief that a proposal is what the utterance names (a second
+    # channel of ``match``, workers/prograsp/interpret.py's CategoryBelief); False in older checkpoints
+    truth: bool = False
 
 
 class AnswerScorer(nn.Module, VocabCheckpoint, kind="answer", config=AnswerScorerConfig):
@@ -76,7 +79,7 @@ class AnswerScorer(nn.Module, VocabCheckpoint, kind="answer", config=AnswerScore
         self.text = nn.Sequential(nn.Linear(d + h, h), nn.GELU(), nn.Linear(h, h))
         self.region = nn.Sequential(nn.Linear(d + GEOMETRY + COLOUR + RANK, h), nn.GELU(), nn.Linear(h, h))
         self.refer_head = nn.Sequential(
-            nn.Linear(3 * h + 1, h), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(h, 1)
+            nn.Linear(3 * h + 1 + int(cfg.truth), h), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(h, 1)
         )
         # the answer's reading: confirms / rejects / asks back (a softmax), and the gate of what it names
         self.reading = nn.Sequential(nn.Linear(h, h), nn.GELU(), nn.Linear(h, 4))
@@ -89,10 +92,12 @@ class AnswerScorer(nn.Module, VocabCheckpoint, kind="answer", config=AnswerScore
     def refer(self, regions: torch.Tensor, clip_text: torch.Tensor, ids: torch.Tensor,
               match: torch.Tensor) -> torch.Tensor:  # fmt: skip
         """How much an utterance refers to each proposal: ``regions`` [B, N, hidden] (encoded),
-        ``clip_text`` [B, D], word ``ids`` [B, L] (0 = pad), ``match`` [B, N] → ``[B, N]`` logits."""
+        ``clip_text`` [B, D], word ``ids`` [B, L] (0 = pad), ``match`` [B, N] (with ``cfg.truth``
+        [B, N, 2]: the relative match and the category belief) → ``[B, N]`` logits."""
         t = self.text(torch.cat([clip_text, self._bag(self.words, ids)], dim=-1))[:, None]
         t = t.expand(-1, regions.shape[1], -1)
-        return self.refer_head(torch.cat([regions, t, regions * t, match[..., None]], dim=-1)).squeeze(-1)
+        match = match if match.dim() == 3 else match[..., None]
+        return self.refer_head(torch.cat([regions, t, regions * t, match], dim=-1)).squeeze(-1)
 
     def encode_regions(self, crops: torch.Tensor, geometry: torch.Tensor, colour: torch.Tensor,
                        rank: torch.Tensor) -> torch.Tensor:  # fmt: skip

@@ -222,6 +222,33 @@ def test_the_evaluator_traces_algorithm_1_and_skips_a_done_shard(data, tmp_path,
     assert Path(store.shard_path("eval/val", 0)).exists()
 
 
+def test_the_speaker_asks_its_best_of_k_samples_and_one_sample_is_the_papers(data) -> None:
+    from ela.models.decoding import sample
+    from ela.models.prograsp.modules import dialog_ids, pad
+    from ela.workers.prograsp.features import proposal_tokens
+
+    c = data["ckpts"]
+    _, records = read_split(data["paths"]["val"])
+    feat = load_features(data["feats"]["val"])[records[0].id]
+    box = tuple(float(v) for v in feat["boxes"][0].tolist())
+    history = [records[0].instruction]
+    one = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(questions=1))
+    many = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(questions=6))
+    assert many.aint.cfg.truth and many.reader.belief is not None  # A-int trained with the belief
+    memory = many.qgen.encode(proposal_tokens(feat, 0)[None], pad([dialog_ids(many.q_tok, history)]))
+    rows = sample(many.qgen, memory.repeat(6), many.q_tok.bos_id, many.q_tok.eos_id, many.cfg.sampling,
+                  [set()] * 6, torch.Generator().manual_seed(5))  # fmt: skip
+    texts = [many.q_tok.decode(ids) or "which one do you want?" for ids in rows]
+    scores = many.speaker.scores(feat, 0, texts, many.speaker.category_log_probs(feat))
+    asked = many.question_fn(feat, torch.Generator().manual_seed(5))(history, box)
+    assert asked == texts[int(np.argmax(scores))]
+    first = sample(one.qgen, memory, one.q_tok.bos_id, one.q_tok.eos_id, one.cfg.sampling, [set()],
+                   torch.Generator().manual_seed(5))[0]  # fmt: skip
+    assert one.question_fn(feat, torch.Generator().manual_seed(5))(history, box) == (
+        one.q_tok.decode(first) or "which one do you want?"
+    )
+
+
 def test_evaluator_shards_of_another_seed_go_to_their_own_stage(data, tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("ELA_HOME", str(tmp_path))
     store = RunStore("prograsp1test")

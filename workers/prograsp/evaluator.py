@@ -54,7 +54,10 @@ from ela.workers.prograsp.features import (
     proposal_tokens,
     question_match,
 )
-from ela.workers.prograsp.interpret import AnswerReader
+from ela.workers.prograsp.interpret import AnswerReader, CategoryBelief
+from ela.workers.prograsp.speaker import Speaker
+
+FALLBACK_QUESTION = "which one do you want?"  # what the robot asks when Q-gen's sample is empty
 
 
 @dataclass
@@ -67,6 +70,11 @@ class EvalConfig:
     # ... at most this many of them (and always the most likely one)
     propose_top_k: int = at_least(1, default=3)
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(max_len=16))  # Q-gen decoding
+    # Q-gen samples per question; the speaker asks the one it expects to be understood (1: the paper's
+    # single sample; workers/prograsp/speaker.py)
+    questions: int = at_least(1, default=32)
+    # the speaker's weight on its CLIP's belief in the categories a question names
+    truth_weight: float = at_least(0.0, default=1.0)
     # seeds the asked candidate, Q-gen's sampling, the user's wording and Random
     seed: int = at_least(0, default=0)
 
@@ -84,12 +92,15 @@ class PrograspModules:
         self.vg_reader = AnswerReader(self.vg_tok, self._text) if vg_cls is RoundGrounding else None
         self.qgen, self.q_tok, _ = DialogModel.from_checkpoint(qgen_path)
         self.reader = None  # the discriminative A-int's inputs (models/prograsp/interpret.py)
+        self.belief = CategoryBelief(self.text_embeddings, self.clip.logit_scale.exp().item())
         if load_checkpoint(aint_path).kind == AnswerScorer.kind:
             self.aint, self.a_tok, aint_ckpt = AnswerScorer.from_checkpoint(aint_path)
-            self.reader = AnswerReader(self.a_tok, self._text)
+            self.reader = AnswerReader(self.a_tok, self._text, self.belief if self.aint.cfg.truth else None)
         else:  # the paper's A-int: the likelihood of the answer's text
             self.aint, self.a_tok, aint_ckpt = DialogModel.from_checkpoint(aint_path)
         self.aint_match = bool(aint_ckpt.get("match", False))  # A-int trained with the match token
+        self.speaker = Speaker(self.text_embeddings, self.belief, cfg.truth_weight,
+                               self.aint if self.reader else None, self.reader)  # fmt: skip
 
     @torch.no_grad()
     def vg_log_probs(self, feat: dict, dialog: list[str]) -> np.ndarray:
@@ -132,20 +143,30 @@ class PrograspModules:
 
     def question_fn(self, feat: dict, generator: torch.Generator):
         """Q-gen for one image: ``qgen(history, box) -> question`` sampled with top-k (no 4-gram of an
-        earlier question repeated)."""
+        earlier question repeated); with ``questions`` K > 1, K samples and the speaker's choice."""
         index = {tuple(float(v) for v in b): i for i, b in enumerate(feat["boxes"].tolist())}
         asked: list[list[int]] = []
+        n_samples = self.cfg.questions
+        category_logp = self.speaker.category_log_probs(feat) if n_samples > 1 else None
 
         @torch.no_grad()
         def qgen(history, box):
-            regions = proposal_tokens(feat, index[tuple(box)])[None]
+            k = index[tuple(box)]
+            regions = proposal_tokens(feat, k)[None]
             memory = self.qgen.encode(regions, pad([dialog_ids(self.q_tok, list(history))]))
             n = self.cfg.sampling.block_ngram
-            banned = [set().union(*(ngrams(q, n) for q in asked)) if n and asked else set()]
-            ids = sample(self.qgen, memory, self.q_tok.bos_id, self.q_tok.eos_id, self.cfg.sampling,
-                         banned, generator)[0]  # fmt: skip
-            asked.append(ids)
-            return self.q_tok.decode(ids) or "which one do you want?"
+            banned = set().union(*(ngrams(q, n) for q in asked)) if n and asked else set()
+            if n_samples == 1:
+                ids = sample(self.qgen, memory, self.q_tok.bos_id, self.q_tok.eos_id, self.cfg.sampling,
+                             [banned], generator)[0]  # fmt: skip
+                asked.append(ids)
+                return self.q_tok.decode(ids) or FALLBACK_QUESTION
+            rows = sample(self.qgen, memory.repeat(n_samples), self.q_tok.bos_id, self.q_tok.eos_id,
+                          self.cfg.sampling, [banned] * n_samples, generator)  # fmt: skip
+            texts = [self.q_tok.decode(ids) or FALLBACK_QUESTION for ids in rows]
+            best = int(np.argmax(self.speaker.scores(feat, k, texts, category_logp)))
+            asked.append(rows[best])
+            return texts[best]
 
         return qgen
 

@@ -9,7 +9,7 @@ the lowest held-out loss is kept, and its held-out top-1 accuracy is reported be
 from __future__ import annotations
 
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -33,7 +33,9 @@ from ela.models.prograsp.modules import (
 )
 from ela.models.text import WordTokenizer
 from ela.platform.progress import report_epoch
-from ela.sim.prograsp.sim_user import SimUser
+from ela.sim.prograsp.sim_user import SimUser, parse_mention
+from ela.sim.world.captions import category_prompt
+from ela.sim.world.objects import CATEGORIES
 from ela.workers.prograsp.features import match_box
 
 
@@ -63,13 +65,54 @@ def embed_texts(clip_model, clip_tok, texts: Sequence[str], batch: int = 256) ->
     return out
 
 
+class CategoryBelief:
+    """The backbone's zero-shot belief that a proposal is what an utterance names: for each category c
+    the utterance names as its object (the object vocabulary of sim/prograsp/sim_user.parse_mention,
+    the CLIP's own zero-shot classes; a landmark, "next to the bowl", is not the object), log P_CLIP(c |
+    crop) as a softmax over every category's prompt at the CLIP's logit scale, summed; 0 for an
+    utterance that names no category."""
+
+    def __init__(self, embed: Callable[[list[str]], list[np.ndarray]], logit_scale: float):
+        self.categories = list(CATEGORIES)
+        self.index = {c: i for i, c in enumerate(self.categories)}
+        self.class_emb = np.stack(embed([category_prompt(c) for c in self.categories]))
+        self.scale = float(logit_scale)
+        self._named: dict[str, list[int]] = {}
+
+    @classmethod
+    def of_clip(cls, clip_model, clip_tok) -> CategoryBelief:
+        return cls(
+            lambda texts: encode_texts(clip_model, clip_tok, texts), clip_model.logit_scale.exp().item()
+        )
+
+    def log_probs(self, crops: np.ndarray) -> np.ndarray:
+        """``[N, C]`` log P_CLIP(category | crop) of L2-normalized crop embeddings ``crops`` [N, D]."""
+        logits = self.scale * np.asarray(crops, dtype=np.float32) @ self.class_emb.T
+        return logits - np.logaddexp.reduce(logits, axis=1, keepdims=True)
+
+    def named(self, text: str) -> list[int]:
+        """The category indices ``text`` names (parsed once per text)."""
+        if text not in self._named:
+            self._named[text] = [self.index[c] for c in parse_mention(text).categories if c in self.index]
+        return self._named[text]
+
+    def truth(self, crops: np.ndarray, text: str) -> np.ndarray:
+        """``[N]`` float32: Σ log P_CLIP(c | crop) over the categories ``text`` names."""
+        named = self.named(text)
+        if not named:
+            return np.zeros(len(crops), dtype=np.float32)
+        return self.log_probs(crops)[:, named].sum(axis=1).astype(np.float32)
+
+
 class AnswerReader:
     """The tensors :class:`AnswerScorer` reads for (image, question, answer) triples and
     :class:`RoundGrounding` for (image, dialog) pairs; ``text`` maps each utterance to its CLIP text
-    embedding (the caller fills it)."""
+    embedding (the caller fills it). With a ``belief`` (a model trained with ``truth``), each
+    utterance's match gains the :class:`CategoryBelief` channel."""
 
-    def __init__(self, tokenizer: WordTokenizer, text: dict[str, np.ndarray]):
-        self.tok, self.text = tokenizer, text
+    def __init__(self, tokenizer: WordTokenizer, text: dict[str, np.ndarray],
+                 belief: CategoryBelief | None = None):  # fmt: skip
+        self.tok, self.text, self.belief = tokenizer, text, belief
 
     @staticmethod
     def proposals(feats: Sequence[dict]) -> tuple[tuple, torch.Tensor]:
@@ -87,12 +130,15 @@ class AnswerReader:
         return (crops, geo, colour, rank), mask
 
     def utterances(self, feats: Sequence[dict], texts: Sequence[str], n: int) -> tuple:
-        """(CLIP text [B, D], word ids [B, L], relative match [B, n]) of one utterance per image."""
-        match = torch.zeros(len(feats), n)
+        """(CLIP text [B, D], word ids [B, L], relative match [B, n]; with a belief [B, n, 2], the
+        second channel :meth:`CategoryBelief.truth`) of one utterance per image."""
+        match = torch.zeros(len(feats), n, 2 if self.belief else 1)
         for i, (f, t) in enumerate(zip(feats, texts, strict=True)):
-            match[i, : f["crops"].shape[0]] = torch.from_numpy(
-                relative_match(f["crops"].numpy(), self.text[t])
-            )
+            crops, k = f["crops"].numpy(), f["crops"].shape[0]
+            match[i, :k, 0] = torch.from_numpy(relative_match(crops, self.text[t]))
+            if self.belief:
+                match[i, :k, 1] = torch.from_numpy(self.belief.truth(crops, t))
+        match = match if self.belief else match[..., 0]
         clip_text = torch.from_numpy(np.stack([self.text[t] for t in texts]))
         return clip_text, pad([self.tok.encode(t) or [self.tok.unk_id] for t in texts]), match
 
@@ -146,8 +192,10 @@ def train_answer_scorer(cfg, records, feats: dict, scenes: dict, clip_path: str)
     examples = answer_examples(records, feats, scenes, cfg.seed)
     if not examples:
         raise ValueError("train aint: the train split has no question/answer rounds to learn from")
-    reader = _reader(clip_path, [t for _, q, a, _ in examples for t in (q, a)])
-    model = AnswerScorer(AnswerScorerConfig(_width(reader), len(reader.tok), cfg.vg_hidden))
+    reader = _reader(clip_path, [t for _, q, a, _ in examples for t in (q, a)], cfg.aint_truth)
+    model = AnswerScorer(
+        AnswerScorerConfig(_width(reader), len(reader.tok), cfg.vg_hidden, truth=cfg.aint_truth)
+    )
 
     def loss_and_hits(batch: list) -> tuple[torch.Tensor, list[int]]:
         inputs, mask = reader.batch([(feats[rid], q, a) for rid, q, a, _ in batch])
@@ -195,9 +243,10 @@ def train_round_grounding(cfg, records, feats: dict, clip_path: str) -> tuple[di
     return model.checkpoint(reader.tok, role="vg", objective="rounds"), metrics
 
 
-def _reader(clip_path: str, texts: list[str]) -> AnswerReader:
+def _reader(clip_path: str, texts: list[str], truth: bool = False) -> AnswerReader:
     clip_model, _, clip_tok, _ = load_clip(clip_path)
-    return AnswerReader(WordTokenizer.build(texts), embed_texts(clip_model, clip_tok, texts))
+    belief = CategoryBelief.of_clip(clip_model, clip_tok) if truth else None
+    return AnswerReader(WordTokenizer.build(texts), embed_texts(clip_model, clip_tok, texts), belief)
 
 
 def _width(reader: AnswerReader) -> int:

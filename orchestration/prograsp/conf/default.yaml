@@ -1,5 +1,5 @@
 # The laptop run: IM-Dial-sim's train at half the paper's size and 200 records per evaluated split (the
-# standard error of an Acc@0.5 near 50% is 3.5 points at 200 records, 7 at 50), small modules. 8.6 min
+# standard error of an Acc@0.5 near 50% is 3.5 points at 200 records, 7 at 50), small modules. 9.1 min
 # on 2 cores with the CLIP cached, measured (docs/prograsp.md).
 clip: {pretrained: ela-sim}  # the tiny CLIP pretrained on the sim's pairs (cached; built on first use)
 sizes: {train: 200, val: 200, test_seen: 200, test_unseen: 200, test_cluttered: 200}
