@@ -63,7 +63,8 @@ class AnswerScorerConfig:
     hidden: int = 128  # width of the scorer
     dropout: float = 0.1  # dropout before the refer logit
     # refer also reads the CLIP's zero-shot belief that a proposal is what the utterance names (a second
-    # channel of ``match``, workers/prograsp/interpret.py's CategoryBelief); False in older checkpoints
+    # channel of ``match``, workers/prograsp/interpret.py's CategoryBelief; ModuleTrainConfig.aint_belief);
+    # False in older checkpoints
     truth: bool = False
 
 

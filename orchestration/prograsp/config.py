@@ -25,7 +25,7 @@ SIZE_KEYS = {"val": "val", "test-seen": "test_seen", "test-unseen": "test_unseen
 # each module's own switches in ModuleTrainConfig, logged on its MLflow run beside the shared ones
 MODULE_KEYS = {"vg": ("vg_epochs", "vg_rounds", "vg_hidden", "vg_match", "aint_holdout", "practice"),
                "qgen": ("dialog_epochs", "qgen_questions", "d_model", "practice"),
-               "aint": ("dialog_epochs", "aint_discriminative", "aint_epochs", "aint_holdout", "aint_truth",
+               "aint": ("dialog_epochs", "aint_discriminative", "aint_epochs", "aint_holdout", "aint_belief",
                         "vg_hidden", "counterfactual", "aint_match", "d_model", "practice")}  # fmt: skip
 
 

@@ -3,10 +3,14 @@
 
 from __future__ import annotations
 
+import zlib
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 import torch
 
+from ela.models.checkpoint import Checkpoint
 from ela.models.prograsp.interpret import RANK, AnswerScorer, AnswerScorerConfig
 from ela.models.prograsp.modules import COLOUR, GEOMETRY
 from ela.models.text import WordTokenizer
@@ -28,7 +32,7 @@ def _embed(texts: list[str]) -> list[np.ndarray]:
         if t in prompts:
             v[prompts[t]] = 1.0
         else:
-            v[hash(t) % D] = 1.0
+            v[zlib.crc32(t.encode()) % D] = 1.0
         out.append(v)
     return out
 
@@ -54,36 +58,59 @@ def test_the_belief_sums_the_log_probability_of_each_category_a_text_names() -> 
     assert belief.named("is it the game controller?") == [CATS.index("game_controller")]
 
 
-def test_the_speaker_prefers_colour_and_position_where_its_clip_doubts_the_category() -> None:
+def _speaker(belief: CategoryBelief, weight: float = 1.0) -> Speaker:
+    """A speaker over a fresh A-int (the listener) for images of category-axis crops."""
+    torch.manual_seed(0)
+    tok = WordTokenizer.build(["do you want the red phone?", "do you want the red one?", "the remote"])
+    model = AnswerScorer(AnswerScorerConfig(feature_dim=D, vocab_size=len(tok), hidden=16, truth=True)).eval()
+    cache: dict[str, np.ndarray] = {}
+
+    def embed(texts: list[str]) -> list[np.ndarray]:
+        cache.update(zip(texts, _embed(texts), strict=True))
+        return [cache[t] for t in texts]
+
+    return Speaker(model, AnswerReader(tok, cache, belief), belief, weight, embed)
+
+
+def _feat(*categories: str, sure: float = 1.0) -> dict:
+    n = len(categories)
+    return {"crops": torch.from_numpy(_crops(*categories, sure=sure)),
+            "geometry": torch.rand(n, GEOMETRY, generator=torch.Generator().manual_seed(1)),
+            "colour": torch.zeros(n, COLOUR)}  # fmt: skip
+
+
+def test_the_speaker_prefers_colour_and_position_where_its_clip_doubts_the_category(monkeypatch) -> None:
     belief = CategoryBelief(_embed, logit_scale=20.0)
     questions = ["do you want the red phone?", "do you want the red one?", "how about the remote?"]
-    feat = {"crops": torch.from_numpy(_crops("remote", "cup", sure=0.9))}
-    speaker = Speaker(_embed, belief, truth_weight=1.0)
-    logp = speaker.category_log_probs(feat)
-    scores = speaker.scores(feat, 0, questions, logp)  # about proposal 0, a remote
-    assert scores[1] == 0.0 and scores[0] < np.log(0.01)  # "phone" for a remote costs what it is worth
-    assert scores[2] > np.log(0.99)  # naming what the crop is costs nothing
-    unsure = {"crops": torch.from_numpy(_crops("remote", "cup", sure=0.0))}
-    scores = speaker.scores(unsure, 0, questions, speaker.category_log_probs(unsure))
-    assert int(np.argmax(scores)) == 1  # a CLIP that cannot tell: the colour, not the noun
-    flat = Speaker(_embed, belief, truth_weight=0.0).scores(feat, 0, questions, logp)
-    assert flat.tolist() == [0.0, 0.0, 0.0]  # no listener and no belief: nothing to choose by
+    speaker = _speaker(belief)
+    # a listener that finds "the remote" sharper than "the red one" (two red objects) and the phone vague
+    listened = np.log([0.4, 0.5, 0.9])
+    monkeypatch.setattr(speaker, "listener", lambda feat, k, qs: listened[: len(qs)])
+    sure = _feat("remote", "cup", sure=0.9)  # about proposal 0, a remote the CLIP recognizes
+    scores = speaker.scores(sure, 0, questions, belief.log_probs(sure["crops"].numpy()))
+    assert int(np.argmax(scores)) == 2  # naming what the robot sees beats the colour
+    assert scores[0] < listened[0] + np.log(0.01)  # "phone" for a remote costs what it is worth
+    assert scores[1] == listened[1]  # a question that names no category pays nothing
+    unsure = _feat("remote", "cup", sure=0.0)  # a CLIP that cannot tell the remote from 57 others
+    scores = speaker.scores(unsure, 0, questions, belief.log_probs(unsure["crops"].numpy()))
+    assert int(np.argmax(scores)) == 1  # the colour, not the noun
+    flat = _speaker(belief, weight=0.0)
+    monkeypatch.setattr(flat, "listener", lambda feat, k, qs: listened[: len(qs)])
+    assert flat.scores(
+        unsure, 0, questions, belief.log_probs(unsure["crops"].numpy())
+    ).tolist() == pytest.approx(listened.tolist())  # weight 0: the listener alone
 
 
-def test_the_listener_is_a_distribution_over_the_images_proposals() -> None:
-    torch.manual_seed(0)
-    texts = ["do you want the red phone?", "how about the remote?"]
-    text = dict(zip(texts, _embed(texts), strict=True))
+def test_the_listener_reads_the_question_against_every_proposal_of_the_image() -> None:
     belief = CategoryBelief(_embed, logit_scale=20.0)
-    tok = WordTokenizer.build(texts)
-    model = AnswerScorer(AnswerScorerConfig(feature_dim=D, vocab_size=len(tok), hidden=16, truth=True)).eval()
-    n = 3
-    feat = {"crops": torch.from_numpy(_crops("remote", "cup", "phone")), "geometry": torch.rand(n, GEOMETRY),
-            "colour": torch.rand(n, COLOUR)}  # fmt: skip
-    speaker = Speaker(lambda ts: [text[t] for t in ts], belief, 1.0, model, AnswerReader(tok, text, belief))
-    listener = np.stack([speaker.listener(feat, k, texts) for k in range(n)])  # [proposal, question]
-    assert listener.shape == (n, 2) and np.allclose(np.exp(listener).sum(axis=0), 1.0, atol=1e-5)
-    scores = speaker.scores(feat, 2, texts, speaker.category_log_probs(feat))
+    speaker = _speaker(belief)
+    feat = _feat("remote", "cup", "phone")
+    texts = ["do you want the red phone?", "how about the remote?"]
+    listener = np.stack([speaker.listener(feat, k, texts) for k in range(3)])  # [proposal, question]
+    assert listener.shape == (3, 2) and np.allclose(np.exp(listener).sum(axis=0), 1.0, atol=1e-5)
+    # the same question about the same proposal reads the same wherever it sits in the batch
+    assert np.allclose(speaker.listener(feat, 2, texts[::-1])[::-1], listener[2], atol=1e-6)
+    scores = speaker.scores(feat, 2, texts, belief.log_probs(feat["crops"].numpy()))
     assert np.allclose(scores, listener[2] + [belief.truth(feat["crops"].numpy(), t)[2] for t in texts])
 
 
@@ -98,8 +125,27 @@ def test_an_aint_with_the_belief_reads_its_second_channel() -> None:
         match[0, 1, 1] = -5.0  # the CLIP doubts that proposal 1 is what the utterance names
         doubted = model.refer(regions, text, ids, match)
     assert torch.equal(base[0, [0, 2]], doubted[0, [0, 2]]) and not torch.equal(base[0, 1], doubted[0, 1])
-    plain = AnswerScorer(AnswerScorerConfig(feature_dim=8, vocab_size=6, hidden=16))
-    assert not plain.cfg.truth  # a checkpoint saved before the belief loads without it
-    with pytest.raises(RuntimeError):
-        plain.refer(plain.encode_regions(*(torch.zeros(1, 3, k) for k in (8, GEOMETRY, COLOUR, RANK))),
-                    text, ids, match)  # fmt: skip
+
+
+def test_an_aint_checkpoint_from_before_the_belief_loads_and_reads_one_channel(tmp_path) -> None:
+    torch.manual_seed(0)
+    tok = WordTokenizer.build(["do you want the red phone?", "no"])
+    model = AnswerScorer(
+        AnswerScorerConfig(feature_dim=8, vocab_size=len(tok), hidden=16, dropout=0.0)
+    ).eval()
+    path = tmp_path / "aint.pt"
+    cfg = asdict(model.cfg)
+    cfg.pop("truth")  # what a checkpoint written before the belief holds
+    Checkpoint(AnswerScorer.kind, model.state_dict(), {"model": cfg}, tok.vocab, {"role": "aint"}).save(path)
+    old, _, _ = AnswerScorer.from_checkpoint(str(path))
+    assert not old.cfg.truth
+    regions = (
+        torch.randn(1, 3, 8),
+        torch.rand(1, 3, GEOMETRY),
+        torch.rand(1, 3, COLOUR),
+        torch.rand(1, 3, RANK),
+    )
+    text, ids, match = torch.randn(1, 8), torch.tensor([[1, 2]]), torch.randn(1, 3)
+    with torch.no_grad():
+        assert torch.equal(old.refer(old.encode_regions(*regions), text, ids, match),
+                           model.refer(model.encode_regions(*regions), text, ids, match))  # fmt: skip

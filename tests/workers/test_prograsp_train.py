@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from ela.models.clip.model import ClipConfig, create_clip, encode_images, save_checkpoint
+from ela.models.decoding import ngrams
 from ela.models.dialog import DialogModel
 from ela.models.metrics import iou
 from ela.models.prograsp.interpret import AnswerScorer, RoundGrounding
@@ -225,27 +226,45 @@ def test_the_evaluator_traces_algorithm_1_and_skips_a_done_shard(data, tmp_path,
 def test_the_speaker_asks_its_best_of_k_samples_and_one_sample_is_the_papers(data) -> None:
     from ela.models.decoding import sample
     from ela.models.prograsp.modules import dialog_ids, pad
+    from ela.workers.prograsp.evaluator import FALLBACK_QUESTION
     from ela.workers.prograsp.features import proposal_tokens
 
     c = data["ckpts"]
     _, records = read_split(data["paths"]["val"])
     feat = load_features(data["feats"]["val"])[records[0].id]
     box = tuple(float(v) for v in feat["boxes"][0].tolist())
-    history = [records[0].instruction]
-    one = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(questions=1))
-    many = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(questions=6))
+    one = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(question_samples=1))
+    many = PrograspModules(data["clip"], c["vg"], c["qgen"], c["aint"], EvalConfig(question_samples=6))
     assert many.aint.cfg.truth and many.reader.belief is not None  # A-int trained with the belief
-    memory = many.qgen.encode(proposal_tokens(feat, 0)[None], pad([dialog_ids(many.q_tok, history)]))
-    rows = sample(many.qgen, memory.repeat(6), many.q_tok.bos_id, many.q_tok.eos_id, many.cfg.sampling,
-                  [set()] * 6, torch.Generator().manual_seed(5))  # fmt: skip
-    texts = [many.q_tok.decode(ids) or "which one do you want?" for ids in rows]
-    scores = many.speaker.scores(feat, 0, texts, many.speaker.category_log_probs(feat))
-    asked = many.question_fn(feat, torch.Generator().manual_seed(5))(history, box)
-    assert asked == texts[int(np.argmax(scores))]
-    first = sample(one.qgen, memory, one.q_tok.bos_id, one.q_tok.eos_id, one.cfg.sampling, [set()],
-                   torch.Generator().manual_seed(5))[0]  # fmt: skip
-    assert one.question_fn(feat, torch.Generator().manual_seed(5))(history, box) == (
-        one.q_tok.decode(first) or "which one do you want?"
+    logp = many.belief.log_probs(feat["crops"].numpy())
+
+    def rows_of(m, history, k, banned, generator):
+        memory = m.qgen.encode(proposal_tokens(feat, 0)[None], pad([dialog_ids(m.q_tok, history)]))
+        return sample(m.qgen, memory.repeat(k), m.q_tok.bos_id, m.q_tok.eos_id, m.cfg.sampling, [banned] * k,
+                      generator)  # fmt: skip
+
+    # two rounds by hand from the same generator: the speaker's argmax, then the next round's samples
+    # blocked by the 4-grams of the question asked (only the chosen one)
+    history, g = [records[0].instruction], torch.Generator().manual_seed(5)
+    asked = []
+    for _ in range(2):
+        banned = set().union(*(ngrams(q, 4) for q in asked))
+        rows = rows_of(many, history, 6, banned, g)
+        texts = [many.q_tok.decode(ids) or FALLBACK_QUESTION for ids in rows]
+        scores = many.speaker.scores(feat, 0, texts, logp)
+        empty = np.array([not ids for ids in rows])
+        if not empty.all():
+            scores[empty] = -np.inf  # an empty sample only when every sample is empty
+        best = int(np.argmax(scores))
+        asked.append(rows[best])
+        history = [*history, texts[best], "no"]
+    qgen = many.question_fn(feat, torch.Generator().manual_seed(5))
+    first = qgen([records[0].instruction], box)
+    assert [first, qgen([records[0].instruction, first, "no"], box)] == [history[1], history[3]]
+    assert not ngrams(asked[1], 4) & ngrams(asked[0], 4)
+    plain = rows_of(one, [records[0].instruction], 1, set(), torch.Generator().manual_seed(5))[0]
+    assert one.question_fn(feat, torch.Generator().manual_seed(5))([records[0].instruction], box) == (
+        one.q_tok.decode(plain) or FALLBACK_QUESTION
     )
 
 

@@ -71,10 +71,11 @@ class EvalConfig:
     propose_top_k: int = at_least(1, default=3)
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(max_len=16))  # Q-gen decoding
     # Q-gen samples per question; the speaker asks the one it expects to be understood (1: the paper's
-    # single sample; workers/prograsp/speaker.py)
-    questions: int = at_least(1, default=32)
+    # single sample, and always with the paper's generative A-int, which has no listener;
+    # workers/prograsp/speaker.py)
+    question_samples: int = at_least(1, default=32)
     # the speaker's weight on its CLIP's belief in the categories a question names
-    truth_weight: float = at_least(0.0, default=1.0)
+    belief_weight: float = at_least(0.0, default=1.0)
     # seeds the asked candidate, Q-gen's sampling, the user's wording and Random
     seed: int = at_least(0, default=0)
 
@@ -89,18 +90,23 @@ class PrograspModules:
         vg_kind = load_checkpoint(vg_path).kind
         vg_cls = RoundGrounding if vg_kind == RoundGrounding.kind else GroundingScorer
         self.vg, self.vg_tok, _ = vg_cls.from_checkpoint(vg_path)
-        self.vg_reader = AnswerReader(self.vg_tok, self._text) if vg_cls is RoundGrounding else None
+        self.belief = CategoryBelief(self.text_embeddings, self.clip.logit_scale.exp().item())
+        self.vg_reader = None  # the VG that reads each round (models/prograsp/interpret.py)
+        if vg_cls is RoundGrounding:
+            self.vg_reader = AnswerReader(self.vg_tok, self._text, self.belief if self.vg.cfg.truth else None)
         self.qgen, self.q_tok, _ = DialogModel.from_checkpoint(qgen_path)
         self.reader = None  # the discriminative A-int's inputs (models/prograsp/interpret.py)
-        self.belief = CategoryBelief(self.text_embeddings, self.clip.logit_scale.exp().item())
         if load_checkpoint(aint_path).kind == AnswerScorer.kind:
             self.aint, self.a_tok, aint_ckpt = AnswerScorer.from_checkpoint(aint_path)
             self.reader = AnswerReader(self.a_tok, self._text, self.belief if self.aint.cfg.truth else None)
         else:  # the paper's A-int: the likelihood of the answer's text
             self.aint, self.a_tok, aint_ckpt = DialogModel.from_checkpoint(aint_path)
         self.aint_match = bool(aint_ckpt.get("match", False))  # A-int trained with the match token
-        self.speaker = Speaker(self.text_embeddings, self.belief, cfg.truth_weight,
-                               self.aint if self.reader else None, self.reader)  # fmt: skip
+        self.speaker = None  # the speaker listens with the discriminative A-int
+        if self.reader is not None:
+            self.speaker = Speaker(
+                self.aint, self.reader, self.belief, cfg.belief_weight, self.text_embeddings
+            )
 
     @torch.no_grad()
     def vg_log_probs(self, feat: dict, dialog: list[str]) -> np.ndarray:
@@ -143,11 +149,12 @@ class PrograspModules:
 
     def question_fn(self, feat: dict, generator: torch.Generator):
         """Q-gen for one image: ``qgen(history, box) -> question`` sampled with top-k (no 4-gram of an
-        earlier question repeated); with ``questions`` K > 1, K samples and the speaker's choice."""
+        earlier question repeated); with ``question_samples`` K > 1 (and a speaker), K samples and the
+        speaker's choice, an empty sample only where every sample is empty."""
         index = {tuple(float(v) for v in b): i for i, b in enumerate(feat["boxes"].tolist())}
         asked: list[list[int]] = []
-        n_samples = self.cfg.questions
-        category_logp = self.speaker.category_log_probs(feat) if n_samples > 1 else None
+        n_samples = self.cfg.question_samples if self.speaker is not None else 1
+        category_logp = self.belief.log_probs(feat["crops"].numpy()) if n_samples > 1 else None
 
         @torch.no_grad()
         def qgen(history, box):
@@ -164,7 +171,11 @@ class PrograspModules:
             rows = sample(self.qgen, memory.repeat(n_samples), self.q_tok.bos_id, self.q_tok.eos_id,
                           self.cfg.sampling, [banned] * n_samples, generator)  # fmt: skip
             texts = [self.q_tok.decode(ids) or FALLBACK_QUESTION for ids in rows]
-            best = int(np.argmax(self.speaker.scores(feat, k, texts, category_logp)))
+            scores = self.speaker.scores(feat, k, texts, category_logp)
+            empty = np.array([not ids for ids in rows])
+            if not empty.all():
+                scores[empty] = -np.inf
+            best = int(np.argmax(scores))
             asked.append(rows[best])
             return texts[best]
 

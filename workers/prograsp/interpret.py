@@ -81,6 +81,7 @@ class CategoryBelief:
 
     @classmethod
     def of_clip(cls, clip_model, clip_tok) -> CategoryBelief:
+        """The belief of a loaded CLIP model and its tokenizer."""
         return cls(
             lambda texts: encode_texts(clip_model, clip_tok, texts), clip_model.logit_scale.exp().item()
         )
@@ -96,12 +97,16 @@ class CategoryBelief:
             self._named[text] = [self.index[c] for c in parse_mention(text).categories if c in self.index]
         return self._named[text]
 
+    def score(self, log_probs: np.ndarray, text: str) -> np.ndarray:
+        """``[N]`` float32: Σ log P_CLIP(c | crop) over the categories ``text`` names, from the image's
+        ``log_probs`` [N, C] (:meth:`log_probs`); zeros for a text that names none."""
+        return log_probs[:, self.named(text)].sum(axis=1).astype(np.float32)
+
     def truth(self, crops: np.ndarray, text: str) -> np.ndarray:
-        """``[N]`` float32: Σ log P_CLIP(c | crop) over the categories ``text`` names."""
-        named = self.named(text)
-        if not named:
+        """:meth:`score` of ``text`` for L2-normalized crop embeddings ``crops`` [N, D]."""
+        if not self.named(text):
             return np.zeros(len(crops), dtype=np.float32)
-        return self.log_probs(crops)[:, named].sum(axis=1).astype(np.float32)
+        return self.score(self.log_probs(crops), text)
 
 
 class AnswerReader:
@@ -132,13 +137,13 @@ class AnswerReader:
     def utterances(self, feats: Sequence[dict], texts: Sequence[str], n: int) -> tuple:
         """(CLIP text [B, D], word ids [B, L], relative match [B, n]; with a belief [B, n, 2], the
         second channel :meth:`CategoryBelief.truth`) of one utterance per image."""
-        match = torch.zeros(len(feats), n, 2 if self.belief else 1)
+        match = torch.zeros(len(feats), n, 1 if self.belief is None else 2)
         for i, (f, t) in enumerate(zip(feats, texts, strict=True)):
             crops, k = f["crops"].numpy(), f["crops"].shape[0]
             match[i, :k, 0] = torch.from_numpy(relative_match(crops, self.text[t]))
-            if self.belief:
+            if self.belief is not None:
                 match[i, :k, 1] = torch.from_numpy(self.belief.truth(crops, t))
-        match = match if self.belief else match[..., 0]
+        match = match[..., 0] if self.belief is None else match
         clip_text = torch.from_numpy(np.stack([self.text[t] for t in texts]))
         return clip_text, pad([self.tok.encode(t) or [self.tok.unk_id] for t in texts]), match
 
@@ -192,9 +197,9 @@ def train_answer_scorer(cfg, records, feats: dict, scenes: dict, clip_path: str)
     examples = answer_examples(records, feats, scenes, cfg.seed)
     if not examples:
         raise ValueError("train aint: the train split has no question/answer rounds to learn from")
-    reader = _reader(clip_path, [t for _, q, a, _ in examples for t in (q, a)], cfg.aint_truth)
+    reader = _reader(clip_path, [t for _, q, a, _ in examples for t in (q, a)], cfg.aint_belief)
     model = AnswerScorer(
-        AnswerScorerConfig(_width(reader), len(reader.tok), cfg.vg_hidden, truth=cfg.aint_truth)
+        AnswerScorerConfig(_width(reader), len(reader.tok), cfg.vg_hidden, truth=cfg.aint_belief)
     )
 
     def loss_and_hits(batch: list) -> tuple[torch.Tensor, list[int]]:
@@ -243,9 +248,9 @@ def train_round_grounding(cfg, records, feats: dict, clip_path: str) -> tuple[di
     return model.checkpoint(reader.tok, role="vg", objective="rounds"), metrics
 
 
-def _reader(clip_path: str, texts: list[str], truth: bool = False) -> AnswerReader:
+def _reader(clip_path: str, texts: list[str], belief: bool = False) -> AnswerReader:
     clip_model, _, clip_tok, _ = load_clip(clip_path)
-    belief = CategoryBelief.of_clip(clip_model, clip_tok) if truth else None
+    belief = CategoryBelief.of_clip(clip_model, clip_tok) if belief else None
     return AnswerReader(WordTokenizer.build(texts), embed_texts(clip_model, clip_tok, texts), belief)
 
 

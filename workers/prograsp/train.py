@@ -60,7 +60,7 @@ class ModuleTrainConfig:
     aint_epochs: int = at_least(1, default=12)  # passes over the (question, proposal) examples
     aint_holdout: float = probability(default=0.1)  # share of train scenes held out to choose the epoch
     # the discriminative A-int also reads its CLIP's zero-shot belief in the categories an utterance names
-    aint_truth: bool = True
+    aint_belief: bool = True
     # practice dialogs drawn from the evaluation's process (sim/prograsp/practice.py) that VG and the
     # discriminative A-int also learn from, and Q-gen from their rounds whose question picks its object
     # out (their rounds is T: the job sets it from pragmatic.rounds)

@@ -1,4 +1,6 @@
 # The paper's IM-Dial split sizes (§4.4.1: 400 / 100 / 100 / 100 / 100), T = 3, λ = 0.9, the sim-pretrained CLIP.
+# ela's departures stay on (docs/prograsp.md); the paper's modules and Algorithm 1 alone: eval.question_samples=1
+# train.aint_belief=false train.aint_discriminative=false train.practice.dialogs=0
 sizes: {train: 400, val: 100, test_seen: 100, test_unseen: 100, test_cluttered: 100}
 clip: {pretrained: ela-sim}
 train: {vg_epochs: 40, dialog_epochs: 20, d_model: 128, enc_layers: 2, dec_layers: 2}
