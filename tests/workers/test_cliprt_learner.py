@@ -177,6 +177,11 @@ def test_one_worker_learns_in_a_task_then_a_nan_resume_keeps_the_last_good(ray_l
     folders = sorted(p.name for p in Path(result.run_dir).iterdir())
     assert folders == ["checkpoint_000000", "checkpoint_000001"]
 
+    # The finished run started again (its driver killed before it took the result): the same end.
+    again = train_cliprt(data, VOCAB, tiny_cfg(), cfg, heldout=held, out_path=tmp_path / "again.pt")
+    assert again.history == result.history and again.metrics == result.metrics
+    assert again.rank_hashes == result.rank_hashes and again.stopped == ""
+
     # The same run (same name) resumes from epoch 2 at an absurd learning rate: NaN within steps.
     bad = LearnerConfig(**{**cfg.__dict__, "epochs": 4, "lr": 1e30, "max_grad_norm": 0.0})
     kept_path = tmp_path / "kept.pt"

@@ -468,6 +468,10 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
         progress(history[-1])
         last_good = (_cpu_copy(model), metrics)
     progress.close()
+    if start >= cfg.epochs and history:  # resumed a run whose every epoch was done (killed before its
+        # driver took the result): report its end again, so the result holds its metrics and history
+        metrics = {**history[-1], "rank_hashes": _gather_hashes(model, world), "stopped": ""}
+        _report(session, model, learner, metrics, history, actions)
     if stopped:  # keep the last good weights as the run's final checkpoint, and say why
         model.load_state_dict(last_good[0])
         metrics = {**last_good[1], "stopped": stopped, "rank_hashes": _gather_hashes(model, world)}
