@@ -163,19 +163,16 @@ class PrograspModules:
             memory = self.qgen.encode(regions, pad([dialog_ids(self.q_tok, list(history))]))
             n = self.cfg.sampling.block_ngram
             banned = set().union(*(ngrams(q, n) for q in asked)) if n and asked else set()
-            if n_samples == 1:
-                ids = sample(self.qgen, memory, self.q_tok.bos_id, self.q_tok.eos_id, self.cfg.sampling,
-                             [banned], generator)[0]  # fmt: skip
-                asked.append(ids)
-                return self.q_tok.decode(ids) or FALLBACK_QUESTION
             rows = sample(self.qgen, memory.repeat(n_samples), self.q_tok.bos_id, self.q_tok.eos_id,
                           self.cfg.sampling, [banned] * n_samples, generator)  # fmt: skip
             texts = [self.q_tok.decode(ids) or FALLBACK_QUESTION for ids in rows]
-            scores = self.speaker.scores(feat, k, texts, category_logp)
-            empty = np.array([not ids for ids in rows])
-            if not empty.all():
-                scores[empty] = -np.inf
-            best = int(np.argmax(scores))
+            best = 0  # one sample: the paper's question
+            if n_samples > 1:
+                scores = self.speaker.scores(feat, k, texts, category_logp)
+                empty = np.array([not ids for ids in rows])
+                if not empty.all():
+                    scores[empty] = -np.inf
+                best = int(np.argmax(scores))
             asked.append(rows[best])
             return texts[best]
 
