@@ -9,6 +9,9 @@ teacher and questioner → VisDial evaluation and the offline check (the teacher
 answer prior) → for each iteration: generate silver dialogs (questioner and teacher actors) →
 perplexity filter → student on gold + all silver with MCR → VisDial evaluation → the student becomes
 the next teacher → the attacks of §3.6. ``seeds=N`` trains the models N times (stages ``seed<k>/…``).
+``sweep.arms=[no-ppl,no-mcr,no-iir]`` and ``sweep.gold_fraction=F`` then run Table 3.2's ablations and
+Table 3.3's low-data regime as arms of the same job (orchestration/gst/sweep.py), their rows in its
+findings.
 The job ends with the findings report (orchestration/gst/findings.py: every claim of chapter 3 with its
 95% interval over paired val rounds, ``report/findings.{json,md}``), its table the last thing in the
 log. Each stage is an MLflow run nested under the job's run; ``resume=<run_id>`` continues an

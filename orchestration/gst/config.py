@@ -24,6 +24,27 @@ class RetrievalConfig(IIRConfig):
     enabled: bool = True  # False: take M images from the pool at random (the "without IIR" ablation)
 
 
+ARMS = ("no-ppl", "no-mcr", "no-iir")  # the ablations a sweep runs (orchestration/gst/findings.py ABLATIONS)
+
+
+@dataclass
+class SweepConfig:
+    """Table 3.2's ablations and Table 3.3's other gold share as arms of the same job, run after its
+    main path and read by its findings (orchestration/gst/sweep.py): one job, one findings report."""
+
+    # iteration 1 again from the same teacher without one part: no-ppl (every silver answer kept),
+    # no-mcr (the student without MCR), no-iir (the unlabeled images drawn at random)
+    arms: list[str] = field(default_factory=list)
+    # > 0: the low-data arm: teacher, questioner and iteration 1 on this smaller share of the gold
+    # dialogs (a prefix of the job's own), beside the job's gold_fraction; 0: none
+    gold_fraction: float = probability(default=0.0)
+
+    def __post_init__(self) -> None:
+        unknown = [a for a in self.arms if a not in ARMS]
+        if unknown or len(set(self.arms)) != len(self.arms):
+            raise ValueError(f"sweep.arms={self.arms}: expected distinct names among {', '.join(ARMS)}")
+
+
 @dataclass
 class GSTConfig(JobConfig):
     experiment: str = "gst"  # MLflow experiment
@@ -71,6 +92,22 @@ class GSTConfig(JobConfig):
     # training steps of the dialog MLM that recovers masked history tokens
     mlm_steps: int = at_least(1, default=300)
     findings: FindingsConfig = field(default_factory=FindingsConfig)  # other runs' arms, resampling
+    sweep: SweepConfig = field(default_factory=SweepConfig)  # ablation arms run inside this job
+
+    def __post_init__(self) -> None:
+        sweep, findings = self.sweep, self.findings
+        if sweep.gold_fraction and not sweep.gold_fraction < self.gold_fraction:
+            raise ValueError(
+                f"sweep.gold_fraction={sweep.gold_fraction:g}: expected less than the job's "
+                f"gold_fraction={self.gold_fraction:g} (the low-data arm has less gold)"
+            )
+        given = {"no-ppl": findings.no_ppl, "no-mcr": findings.no_mcr, "no-iir": findings.no_iir}
+        both = [a for a in sweep.arms if given[a]] + (
+            ["regime"] if sweep.gold_fraction and findings.regime else []
+        )
+        if both:
+            keys = ", ".join(f"findings.{a.replace('-', '_')}" for a in both)
+            raise ValueError(f"{keys}: that arm is also run by this job's sweep; give one of the two")
 
 
 def role_params(cfg: GSTConfig, role: str, k: int = 0, iteration: int = 0) -> dict[str, Any]:

@@ -11,9 +11,10 @@ the job's report) are plain JSON::
                 "judge": {"judged", "win", "lose", "first_right", "second_right"} | None}, ...]}
 
 with one entry per training seed; ``units`` are ``visdial_protocol``'s (``image_id``, ``round``,
-``rank``, ``ndcg``) or the robustness report's (``clean``, ``fgsm_<ε>``). Rows whose arms another job
-runs (the PPL/MCR/IIR ablations, the other gold fraction of Table 3.3) read that job's
-``report/units.json`` (``findings.*`` in the config); without it they are ``missing`` and say why.
+``rank``, ``ndcg``) or the robustness report's (``clean``, ``fgsm_<ε>``). The rows of the PPL/MCR/IIR
+ablations and of Table 3.3's other gold fraction read the same layout from the job's own sweep arms
+(orchestration/gst/sweep.py) or from another job's ``report/units.json`` (``findings.*`` in the
+config); without either they are ``missing`` and say why.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ class IterationStages:
             s["image_id"]: s["caption"] for split in ("pool", "ood") for s in read_scenes(self.store, split)
         }
         images = [{"image_id": i, "caption": captions[i]} for i, _ in chosen]
-        self.store.write_json("iir.json", images)
+        self.store.write_json(self.retrieved, images)
         n_ood = sum(split == "ood" for _, split in pool)
         kept_ood = sum(split == "ood" for _, split in chosen)
         return {"retrieved": m, "pool": len(pool), "ood_in_pool": n_ood, "ood_rejected": n_ood - kept_ood,
@@ -60,11 +60,12 @@ class IterationStages:
     def iteration(self, it: int, teacher: str, k: int = 0) -> dict:
         """One GST iteration's stages (of training seed index ``k``), nested under its run; returns the
         student's headline metrics."""
-        cfg, store, p = self.cfg, self.store, seed_prefix(k)
-        images = store.read_json("iir.json")
+        cfg, store, p = self.cfg, self.store, self.prefix(k)
+        src = self.silver_prefix(k)  # p, or the main path's for an arm that reads its silver (sweep.py)
+        images = store.read_json(self.retrieved)
         shards = [images[i : i + cfg.shard_size] for i in range(0, len(images), cfg.shard_size)]
-        questioner = self.state[f"{p}questioner"]["checkpoint"]
-        silver, filtered = f"silver/{p}iter{it}", f"filtered/{p}iter{it}"
+        questioner = self.state[f"{self.model_prefix(k)}questioner"]["checkpoint"]
+        silver, filtered = f"silver/{src}iter{it}", f"filtered/{p}iter{it}"
 
         def generate() -> dict:
             make = lambda slot: GenerationActor.remote(store, questioner, teacher, cfg.sampling, self.regions,  # noqa: E731
@@ -95,12 +96,13 @@ class IterationStages:
         generated = {"iteration": it, "images": len(images), "shards": len(shards), "rounds": cfg.rounds,
                      "reask": self.reask,
                      "seed": seed, "sampling": dataclasses.asdict(cfg.sampling)}  # fmt: skip
-        self.stage(f"{name}/generate", generate, generated)
+        if src == p:
+            self.stage(f"{name}/generate", generate, generated)
         self.stage(f"{name}/filter", filter_silver,
                    {"iteration": it, "ppl": cfg.ppl, "tau": cfg.tau, "tau_keep": cfg.tau_keep})  # fmt: skip
         so_far = tuple(f"filtered/{p}iter{i}" for i in range(1, it + 1))  # silver accumulates (§3.3)
         its, state = range(1, it + 1), self.state  # the silver so far: what the student learns from
-        counts = {"silver_dialogs": sum(state[f"{p}iter{i}/generate"]["silver_dialogs"] for i in its),
+        counts = {"silver_dialogs": sum(state[f"{src}iter{i}/generate"]["silver_dialogs"] for i in its),
                   "silver_rounds_kept": sum(state[f"{p}iter{i}/filter"]["kept"] for i in its)}  # fmt: skip
         init = teacher if cfg.student_warm_start else ""  # the student starts where its teacher is
         self.stage(f"{name}/student", lambda: self.train("student", f"student-iter{it}", k, so_far, init),
@@ -120,7 +122,7 @@ class IterationStages:
     def tau(self, it: int, k: int = 0) -> float:
         """The PPL threshold of iteration ``it``: ``tau``, or with ``tau_keep`` > 0 the perplexity below
         which that share of iteration 1's silver answers lies (fitted once, then kept)."""
-        cfg, p = self.cfg, seed_prefix(k)
+        cfg, p = self.cfg, self.prefix(k)
         if cfg.tau_keep <= 0:
             return cfg.tau
         fitted = self.state.get(f"{p}iter1/filter", {}).get("tau")
@@ -129,18 +131,24 @@ class IterationStages:
         if it > 1:
             raise RuntimeError(f"tau_keep={cfg.tau_keep}: iteration {it} needs the tau fitted on "
                                f"iteration 1, which {p}iter1/filter did not record")  # fmt: skip
-        ppl = [r["ppl"] for d in self.store.iter_jsonl(f"silver/{p}iter1") for r in d["rounds"]]
+        ppl = [
+            r["ppl"]
+            for d in self.store.iter_jsonl(f"silver/{self.silver_prefix(k)}iter1")
+            for r in d["rounds"]
+        ]
         return fitted_tau(ppl, cfg.tau_keep)
 
     def judge(self, it: int, teacher: str, k: int = 0) -> dict:
         """§3.7 automated: student vs its teacher on the same generated questions about validation
         scenes (win/lose/tie), and the accuracy of the silver answers the filter kept and dropped."""
-        cfg, p = self.cfg, seed_prefix(k)
+        cfg, p = self.cfg, self.prefix(k)
         images = [s for s in read_scenes(self.store, "val") if s["graph"]][: cfg.judge_images]
         if not images:  # real VisDial: no scene graph to judge against
             return {"judged": 0}
         regions = ray.get(self.regions)
-        questioner = simdial_questioner(self.state[f"{p}questioner"]["checkpoint"], cfg.sampling, self.reask)
+        questioner = simdial_questioner(
+            self.state[f"{self.model_prefix(k)}questioner"]["checkpoint"], cfg.sampling, self.reask
+        )
         student = Teacher(self.state[f"{p}iter{it}/student"]["checkpoint"])
         result = judge_against_scenes(
             questioner, Teacher(teacher), student, images, regions, cfg.rounds, cfg.seed + k
@@ -156,7 +164,7 @@ class IterationStages:
         gold = self.gold("val")[: self.cfg.samples]
         regions = ray.get(self.regions)
         q = simdial_questioner(
-            self.state[f"{seed_prefix(k)}questioner"]["checkpoint"], self.cfg.sampling, self.reask
+            self.state[f"{self.model_prefix(k)}questioner"]["checkpoint"], self.cfg.sampling, self.reask
         )
         silver = generate_dialogs(q, Teacher(teacher), gold, regions, self.cfg.rounds, self.cfg.seed + it)
         images, ids = read_images(self.store, "val", 0)

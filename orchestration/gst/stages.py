@@ -22,8 +22,9 @@ from ela.orchestration.gst.findings import (
     load_results,
     teacher_margin,
 )
-from ela.orchestration.gst.iteration import IterationStages, metric_view, seed_prefix, write_compact
+from ela.orchestration.gst.iteration import IterationStages, metric_view, write_compact
 from ela.orchestration.gst.report import log_report, log_robustness
+from ela.orchestration.gst.sweep import SweepStages
 from ela.orchestration.gst.visdial_import import import_visdial
 from ela.orchestration.job import StagedJob
 from ela.platform.visdial import read_dense_rounds, write_dense, write_dialogs
@@ -33,10 +34,9 @@ from ela.workers.gst.data import GOLD_SPLITS, RegionWorker, SceneWorker, n_shard
 from ela.workers.gst.roles import merge_units
 
 SPLITS = (*GOLD_SPLITS, "pool", "ood")
-BASELINE_UNITS = "eval/baselines.json"  # the reference rankings' per-round units, val and test
 
 
-class GSTJob(IterationStages, StagedJob):
+class GSTJob(SweepStages, IterationStages, StagedJob):
     name = "gst"
     cfg: GSTConfig
     # resume=<run id> findings.no_ppl=<id> ...: a finished job recomputes its findings with other runs' ids
@@ -76,12 +76,13 @@ class GSTJob(IterationStages, StagedJob):
         rows = self.models(0)
         for k in range(1, cfg.seeds):  # training seeds beyond the first: the same data, other inits
             self.stage(f"seed{k}", lambda k=k: metric_view(list(self.models(k).values())[-1]), {"seed": k})
+        self.run_sweep()  # the ablation and low-data arms (sweep.*), orchestration/gst/sweep.py
         return rows
 
     def models(self, k: int) -> dict[str, dict]:
         """Teacher, questioner, the GST iterations and the attacks with training seed ``seed + k`` (stage
         names prefixed ``seed<k>/`` beyond the first); returns the teacher's and students' VisDial rows."""
-        cfg, p = self.cfg, seed_prefix(k)
+        cfg, p = self.cfg, self.prefix(k)
         for role in ("teacher", "questioner"):
             self.stage(f"{p}{role}", lambda role=role: self.train(role, role, k), role_params(cfg, role, k))
         teacher = self.state[f"{p}teacher"]["checkpoint"]
@@ -119,14 +120,14 @@ class GSTJob(IterationStages, StagedJob):
                 metrics = baseline.evaluate(dialogs, dense)
                 units.setdefault(name, {})[split] = metrics.pop("units")
                 out |= {f"{name}/{k if split == 'val' else f'test_{k}'}": v for k, v in metrics.items()}
-        write_compact(self.store, BASELINE_UNITS, units)
+        write_compact(self.store, self.baseline_units, units)
         return out
 
     def offline_check(self, k: int) -> dict:
         """The teacher's NDCG margin over the answer prior on val, with its interval, said and logged
         before any silver data is generated: a teacher that does not beat it has not learned to look."""
-        teacher = self.store.read_json(self.state[f"{seed_prefix(k)}eval/teacher"]["units"])["val"]
-        prior = self.store.read_json(BASELINE_UNITS)["prior"]["val"]
+        teacher = self.store.read_json(self.state[f"{self.prefix(k)}eval/teacher"]["units"])["val"]
+        prior = self.store.read_json(self.baseline_units)["prior"]["val"]
         if not any(v is not None for v in teacher["ndcg"]):
             self.say("offline check skipped: no dense relevance on val")
             return {}
@@ -142,24 +143,33 @@ class GSTJob(IterationStages, StagedJob):
         """This run's per-unit results (written to report/units.json for other runs to pair with), the
         runs named in ``findings.*`` for the ablation and low-data rows, and every claim's row."""
         cfg = self.cfg
-        run = {"config": {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "tau": self.tau(1),
-                          "gold_fraction": cfg.gold_fraction, "iterations": cfg.iterations, "seed": cfg.seed,
-                          "seeds": cfg.seeds, "epsilons": list(cfg.epsilons)},
-               "seeds": [self.seed_results(k) for k in range(cfg.seeds)]}  # fmt: skip
+        run = {"config": self.run_config(), "seeds": [self.seed_results(k) for k in range(cfg.seeds)]}
         write_compact(self.store, UNITS, run)
+        arms = self.sweep_results()  # the arms this job ran itself; the others from the runs named
         ablations = {}
         for key, (_, _, _, override) in ABLATIONS.items():
             field = key.replace("-", "_")  # no-ppl: findings.no_ppl
-            ablations[key] = load_results(getattr(cfg.findings, field), f"findings.{field}", override)
-        regime = load_results(cfg.findings.regime, "findings.regime", "another gold_fraction")
-        baselines = {name: splits["val"] for name, splits in self.store.read_json(BASELINE_UNITS).items()}
+            ablations[key] = arms.get(key) or load_results(getattr(cfg.findings, field), f"findings.{field}",
+                                                           override)  # fmt: skip
+        regime = arms.get("regime") or load_results(cfg.findings.regime, "findings.regime",
+                                                    "another gold_fraction")  # fmt: skip
+        baselines = {
+            name: splits["val"] for name, splits in self.store.read_json(self.baseline_units).items()
+        }
         return gst_findings(run, baselines, ablations=ablations, regime=regime, epsilon=cfg.findings.epsilon,
                             n_resamples=cfg.findings.resamples, seed=cfg.seed)  # fmt: skip
 
+    def run_config(self) -> dict[str, Any]:
+        """The settings the findings compare runs by (``config`` of report/units.json)."""
+        cfg = self.cfg
+        return {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "tau": self.tau(1),
+                "gold_fraction": cfg.gold_fraction, "iterations": cfg.iterations, "seed": cfg.seed,
+                "seeds": cfg.seeds, "epsilons": list(cfg.epsilons)}  # fmt: skip
+
     def seed_results(self, k: int) -> dict[str, Any]:
         """Training seed index ``k``'s per-unit results, as orchestration/gst/findings.py reads them."""
-        cfg, p, read = self.cfg, seed_prefix(k), self.store.read_json
-        stages = {"teacher": f"{p}eval/teacher"}
+        cfg, p, read = self.cfg, self.prefix(k), self.store.read_json
+        stages = {"teacher": f"{self.model_prefix(k)}eval/teacher"}
         stages |= {f"student-iter{i}": f"{p}iter{i}/evaluate" for i in range(1, cfg.iterations + 1)}
         evals = {model: read(self.state[stage]["units"])["val"] for model, stage in stages.items()}
         robust = read(self.state[f"{p}robustness"]["units"]) if cfg.robustness else None
@@ -179,7 +189,7 @@ class GSTJob(IterationStages, StagedJob):
         NDCGs land in eval/."""
         from ela.models.gst.mlm import train_mlm
 
-        cfg, p = self.cfg, seed_prefix(k)
+        cfg, p = self.cfg, self.prefix(k)
         vocab = self.store.read_json("gold/vocab.json")
         corpus = [" ".join([d["caption"], *(x for r in d["rounds"] for x in (r["question"], r["answer"]))])
                   for d in self.gold("train")]  # fmt: skip
@@ -253,7 +263,7 @@ class GSTJob(IterationStages, StagedJob):
     def gold(self, split: str) -> list[dict]:
         from ela.platform.visdial import read_dialogs
 
-        return [_as_dict(d) for d in read_dialogs(self.store.path("gold", f"{split}.json"))]
+        return [_as_dict(d) for d in read_dialogs(self.gold_path(split))]
 
     def dense(self, split: str, per_dialog: int = 0) -> dict[int, list[dict]]:
         """Image id → its annotated rounds ``[{"round_id" (1-based), "relevance" [100]}]`` ({} without a
@@ -283,7 +293,7 @@ class GSTJob(IterationStages, StagedJob):
         cfg = dataclasses.replace(self.cfg.dialog, seed=self.cfg.dialog.seed + k)
         if role == "student" and self.cfg.student_epochs:
             cfg = dataclasses.replace(cfg, epochs=self.cfg.student_epochs)
-        path = self.store.path("checkpoints", f"{seed_prefix(k)}{name}.pt")  # its writer makes the folder
+        path = self.store.path("checkpoints", f"{self.prefix(k)}{name}.pt")  # its writer makes the folder
         gold = [{**d, "rounds": [{k: r[k] for k in ("question", "answer")} for r in d["rounds"]]}
                 for d in self.gold("train")]  # fmt: skip
         vocab = self.store.read_json("gold/vocab.json")
@@ -300,7 +310,7 @@ class GSTJob(IterationStages, StagedJob):
                 list(silver_stages),
                 init,
                 self.hub,
-                f"{seed_prefix(k)}{name}",
+                f"{self.prefix(k)}{name}",
             )
         )
         return {**metrics, "checkpoint": path}

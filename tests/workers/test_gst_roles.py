@@ -70,6 +70,19 @@ def test_learner_stops_on_the_held_out_loss_and_keeps_the_best_epoch(tmp_path):
     assert teacher["heldout_examples"] == len(examples)
 
 
+@pytest.mark.parametrize("epochs", [1, 2, 3, 10, 20])  # one batch per epoch: schedules of 1 to 20 steps
+def test_learner_trains_on_schedules_of_one_to_twenty_steps(tmp_path, epochs):
+    # OneCycleLR's 10% warm-up ends on step 0 at 10 steps and divides by zero there; the learner's
+    # warm-up is at least two steps and ends before the last (a sweep arm of exactly 10 steps failed so)
+    regions, dialogs = toy_world(24, seed=1, colors=COLORS, n_options=N_OPTIONS)
+    texts = [t for d in dialogs for r in d["rounds"] for t in (r["question"], *r["options"])]
+    tok = WordTokenizer.build(texts + [d["caption"] for d in dialogs])
+    cfg = DialogTrainConfig(d_model=16, n_heads=2, enc_layers=1, dec_layers=1, epochs=epochs,
+                            batch_size=1000, holdout=0.0)  # fmt: skip
+    metrics = DialogLearner(cfg, tok).train("teacher", dialogs, regions, str(tmp_path / "t.pt"))
+    assert metrics["epochs_run"] == epochs and np.isfinite(metrics["loss"])
+
+
 def test_warm_start_begins_where_the_initial_checkpoint_ended(trained, tmp_path):
     out, tok, regions, dialogs, teacher, _ = trained
     cfg = DialogTrainConfig(

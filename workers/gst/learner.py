@@ -80,8 +80,11 @@ class DialogLearner:
         model = self._model(role, regions, init)
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         steps_per_epoch = max(1, (len(examples) + cfg.batch_size - 1) // cfg.batch_size)
-        total = cfg.epochs * steps_per_epoch
-        sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=total, pct_start=0.1)
+        # a warm-up of 10%, at least two steps and short of the end: OneCycleLR divides by zero where its
+        # warm-up ends on step 0 (10 steps at 10%) or on the last step
+        total = max(3, cfg.epochs * steps_per_epoch)
+        warmup = max(0.1, 2 / total)
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr, total_steps=total, pct_start=warmup)
         rng = random.Random(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         step, losses, history = 0, [], []
