@@ -3,7 +3,8 @@
 its run directory), except the keys a resume may change: ``resume`` itself, where progress goes
 (``telemetry``, ``bus.*``), which checkpoints are copied to MLflow (``checkpoint_artifacts_mb``; a run
 from before that key lacks it) and what a driver adds (GST: ``findings.*``, to recompute the findings of a
-finished run with other runs' ids). Every refusal is one :class:`ResumeError` line naming the run.
+finished run with other runs' ids). A key the run's config lacks (ela gained it later) counts as
+unchanged when it is at its schema default. Every refusal is one :class:`ResumeError` line naming the run.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ def check_resume(cfg: Any, may_change: Sequence[str] = MAY_CHANGE) -> RunStore:
     if logged is None:
         raise ResumeError(f"resume={run_id}: the run has no logged config ({where}), so this config cannot "
                           "be checked against it; start a new job")  # fmt: skip
-    differ = config_diff(logged, to_dict(cfg), may_change)
+    differ = config_diff(logged, to_dict(cfg), may_change, _defaults(cfg))
     if differ:
         more = f" and {len(differ) - SHOWN} more" if len(differ) > SHOWN else ""
         raise ResumeError(
@@ -77,19 +78,37 @@ def started_config(store: RunStore) -> tuple[dict | None, str]:
         return None, f"{store.path(CONFIG)} or config.yaml of MLflow run {store.run_id} in {uri}"
 
 
-def config_diff(logged: Mapping[str, Any], given: Mapping[str, Any], may_change: Sequence[str]) -> list[str]:
+def config_diff(
+    logged: Mapping[str, Any],
+    given: Mapping[str, Any],
+    may_change: Sequence[str],
+    defaults: Mapping[str, Any] | None = None,
+) -> list[str]:
     """``key (started X, now Y)`` for each dotted key (list items as ``key.0``) whose value differs between
     the two configs (plain nested dicts), ``preset`` first (it explains the others), then sorted; keys in
-    ``may_change`` and their sub-keys left out."""
-    before, now = (flatten(json.loads(json.dumps(c, default=str))) for c in (logged, given))
+    ``may_change`` and their sub-keys left out, and so is a key ``logged`` lacks whose value in ``given``
+    is its value in ``defaults`` (the schema's defaults: a key ela gained after the run started)."""
+    before, now, default = (
+        flatten(json.loads(json.dumps(c or {}, default=str))) for c in (logged, given, defaults)
+    )
     out = []
     for key in sorted(set(before) | set(now), key=lambda k: (k != "preset", k)):
         if any(key == k or key.startswith(f"{k}.") for k in may_change):
             continue
         a, b = before.get(key, "<absent>"), now.get(key, "<absent>")
+        if a == "<absent>" and key in default and default[key] == b:
+            continue
         if a != b:
             out.append(f"{key} (started {_short(a)}, now {_short(b)})")
     return out
+
+
+def _defaults(cfg: Any) -> dict | None:
+    """The defaults of ``cfg``'s schema as a plain dict, or None where the schema has required keys."""
+    try:
+        return to_dict(type(cfg)())
+    except (TypeError, ValueError):
+        return None
 
 
 def _short(value: Any) -> str:

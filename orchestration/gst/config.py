@@ -8,7 +8,7 @@ from typing import Any
 from ela.models.clip.model import ClipConfig
 from ela.models.decoding import SamplingConfig
 from ela.models.gst.iir import IIRConfig
-from ela.orchestration.gst.findings import FindingsConfig
+from ela.orchestration.gst.findings import ABLATIONS, FindingsConfig
 from ela.orchestration.gst.visdial_import import VisDialFiles
 from ela.orchestration.job import JobConfig, load_job_config
 from ela.platform.checks import above, at_least, fraction, non_empty, probability
@@ -24,7 +24,7 @@ class RetrievalConfig(IIRConfig):
     enabled: bool = True  # False: take M images from the pool at random (the "without IIR" ablation)
 
 
-ARMS = ("no-ppl", "no-mcr", "no-iir")  # the ablations a sweep runs (orchestration/gst/findings.py ABLATIONS)
+ARMS = tuple(ABLATIONS)  # the ablations a sweep runs: no-ppl, no-mcr, no-iir
 
 
 @dataclass
@@ -41,8 +41,12 @@ class SweepConfig:
 
     def __post_init__(self) -> None:
         unknown = [a for a in self.arms if a not in ARMS]
-        if unknown or len(set(self.arms)) != len(self.arms):
-            raise ValueError(f"sweep.arms={self.arms}: expected distinct names among {', '.join(ARMS)}")
+        twice = sorted({a for a in self.arms if self.arms.count(a) > 1})
+        if unknown or twice:
+            what = f"no arm {', '.join(unknown)}" if unknown else f"{', '.join(twice)} given twice"
+            raise ValueError(
+                f"sweep.arms={self.arms}: {what}; expected distinct names among {', '.join(ARMS)}"
+            )
 
 
 @dataclass
@@ -101,13 +105,18 @@ class GSTConfig(JobConfig):
                 f"sweep.gold_fraction={sweep.gold_fraction:g}: expected less than the job's "
                 f"gold_fraction={self.gold_fraction:g} (the low-data arm has less gold)"
             )
+        switches = {"no-ppl": ("ppl", self.ppl), "no-mcr": ("dialog.mcr", self.dialog.mcr),
+                    "no-iir": ("iir.enabled", self.iir.enabled)}  # fmt: skip
+        off = [f"{arm} ({switches[arm][0]}=false)" for arm in sweep.arms if not switches[arm][1]]
+        if off:
+            raise ValueError(f"sweep.arms={sweep.arms}: the job itself runs {', '.join(off)}; an arm "
+                             "removes a part the job's main path has")  # fmt: skip
         given = {"no-ppl": findings.no_ppl, "no-mcr": findings.no_mcr, "no-iir": findings.no_iir}
-        both = [a for a in sweep.arms if given[a]] + (
-            ["regime"] if sweep.gold_fraction and findings.regime else []
-        )
+        both = [f"findings.{a.replace('-', '_')} and sweep.arms={a}" for a in sweep.arms if given[a]]
+        if sweep.gold_fraction and findings.regime:
+            both.append(f"findings.regime and sweep.gold_fraction={sweep.gold_fraction:g}")
         if both:
-            keys = ", ".join(f"findings.{a.replace('-', '_')}" for a in both)
-            raise ValueError(f"{keys}: that arm is also run by this job's sweep; give one of the two")
+            raise ValueError(f"{'; '.join(both)}: each names the same arm; give one of the two")
 
 
 def role_params(cfg: GSTConfig, role: str, k: int = 0, iteration: int = 0) -> dict[str, Any]:

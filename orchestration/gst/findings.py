@@ -48,8 +48,9 @@ UNPAIRED = "unpaired-permutation"  # the test of the kept-vs-dropped row (two di
 
 @dataclass
 class FindingsConfig:
-    """Which other GST jobs fill the rows one job cannot measure alone (run ids; empty: missing), and
-    the resampling of every row. A finished job recomputes its findings when resumed with these set."""
+    """Which other GST jobs fill the ablation and low-data rows where the job's own sweep does not run
+    them (run ids; empty: missing), and the resampling of every row. A finished job recomputes its
+    findings when resumed with these set."""
 
     no_ppl: str = ""  # run id of the same job with ppl=false: the t3.2/no-ppl row
     no_mcr: str = ""  # run id of the same job with dialog.mcr=false: the t3.2/no-mcr row
@@ -97,7 +98,7 @@ def load_results(run_id: str, key: str, what: str) -> Mapping | str:
     of the rows it would fill. ``key`` names the config key that gave ``run_id``, ``what`` the setting
     that job must differ in ("ppl=false")."""
     if not run_id:
-        return f"not run: set {key}=<run id> of this job with {what}"
+        return f"not run: set {key}=<run id> of this job with {what}, or run the arm in this job (sweep.*)"
     try:
         results = RunStore(run_id).read_json(UNITS)
     except ValueError as e:  # a malformed run id or file

@@ -51,7 +51,7 @@ class IterationStages:
             s["image_id"]: s["caption"] for split in ("pool", "ood") for s in read_scenes(self.store, split)
         }
         images = [{"image_id": i, "caption": captions[i]} for i, _ in chosen]
-        self.store.write_json(self.retrieved, images)
+        self.store.write_json(self.retrieval_file, images)
         n_ood = sum(split == "ood" for _, split in pool)
         kept_ood = sum(split == "ood" for _, split in chosen)
         return {"retrieved": m, "pool": len(pool), "ood_in_pool": n_ood, "ood_rejected": n_ood - kept_ood,
@@ -62,7 +62,7 @@ class IterationStages:
         student's headline metrics."""
         cfg, store, p = self.cfg, self.store, self.prefix(k)
         src = self.silver_prefix(k)  # p, or the main path's for an arm that reads its silver (sweep.py)
-        images = store.read_json(self.retrieved)
+        images = store.read_json(self.retrieval_file)
         shards = [images[i : i + cfg.shard_size] for i in range(0, len(images), cfg.shard_size)]
         questioner = self.state[f"{self.model_prefix(k)}questioner"]["checkpoint"]
         silver, filtered = f"silver/{src}iter{it}", f"filtered/{p}iter{it}"

@@ -81,7 +81,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
 
     def models(self, k: int) -> dict[str, dict]:
         """Teacher, questioner, the GST iterations and the attacks with training seed ``seed + k`` (stage
-        names prefixed ``seed<k>/`` beyond the first); returns the teacher's and students' VisDial rows."""
+        names prefixed ``seed<k>/`` beyond the first, after a sweep arm's prefix, ``prefix(k)``); returns
+        the teacher's and students' VisDial rows."""
         cfg, p = self.cfg, self.prefix(k)
         for role in ("teacher", "questioner"):
             self.stage(f"{p}{role}", lambda role=role: self.train(role, role, k), role_params(cfg, role, k))
@@ -111,7 +112,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
 
     def score_baselines(self) -> dict:
         """The reference rankings (workers/gst/baselines.py) on val and test: the text-only answer prior
-        counted on the gold training dialogs, and a seeded random ranking; units in eval/baselines.json."""
+        counted on the gold training dialogs, and a seeded random ranking; units in ``baseline_units``
+        (eval/baselines.json, a sweep's regime arm eval/regime/baselines.json)."""
         baselines = {"prior": AnswerPrior(self.gold("train")), "random": RandomRanking(self.cfg.seed)}
         out, units = {}, {}
         for split in self.eval_splits():
@@ -141,7 +143,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
 
     def findings(self) -> FindingsReport:
         """This run's per-unit results (written to report/units.json for other runs to pair with), the
-        runs named in ``findings.*`` for the ablation and low-data rows, and every claim's row."""
+        ablation and low-data rows' arms from this job's sweep or the runs named in ``findings.*``, and
+        every claim's row."""
         cfg = self.cfg
         run = {"config": self.run_config(), "seeds": [self.seed_results(k) for k in range(cfg.seeds)]}
         write_compact(self.store, UNITS, run)
@@ -288,8 +291,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         self, role: str, name: str, k: int = 0, silver_stages: tuple[str, ...] = (), init: str = ""
     ) -> dict:
         """Train ``role`` with training seed ``dialog.seed + k`` (dialog.seed is the job's, gst/config.py;
-        dialog.mcr the MCR switch) into ``checkpoints/[seed<k>/]<name>.pt``, from checkpoint ``init``'s
-        weights if given."""
+        dialog.mcr the MCR switch) into ``checkpoints/<prefix(k)><name>.pt`` (``[<arm>/][seed<k>/]``), from
+        checkpoint ``init``'s weights if given."""
         cfg = dataclasses.replace(self.cfg.dialog, seed=self.cfg.dialog.seed + k)
         if role == "student" and self.cfg.student_epochs:
             cfg = dataclasses.replace(cfg, epochs=self.cfg.student_epochs)

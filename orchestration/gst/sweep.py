@@ -2,8 +2,9 @@
 low-data regime as arms of the job itself, run after its main path, so that one job writes one findings
 report with every row. :class:`SweepStages` is the part of ``GSTJob`` that holds them.
 
-An arm is a *view* of the job: the same store, state, tracker and regions, another config, and three
-prefixes that say where its stages and files go and whose it reads (``""``: the main path's):
+An arm is a *view* of the job: the same store, state, tracker, bus and object-store regions, another
+config, and three prefixes that say where its stages and files go and whose it reads (``""``: the main
+path's):
 
     arm          its stages and files: ``ablation/no-ppl/iter1/student``, ``checkpoints/regime/teacher.pt``
     models_arm   the gold training dialogs, baselines, teacher and questioner it starts from
@@ -20,15 +21,17 @@ regime (0.1)      regime/          its own     its own     gold prefix, baseline
 
 Each ablation arm starts from the main path's teacher and questioner with the main path's seeds, so it
 differs from iteration 1 only in the part it removes, and its student pairs with ``student-iter1`` on
-the same validation rounds. The regime arm keeps the first share of the job's own gold dialogs (the
-same dialogs, fewer of them) and the job's vocabulary. Every arm runs one iteration and no attacks.
+the same validation rounds. With ``tau_keep`` the no-iir arm fits τ on its own silver by the same rule
+(the share kept), as a job run with ``iir.enabled=false`` would. The regime arm keeps the first share of
+the job's own gold dialogs (the same dialogs, fewer of them) and the job's vocabulary. Every arm runs one
+iteration, no attacks and one training seed: with ``seeds=N`` its rows pair with the main path's first.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-from typing import Any
+from typing import Any, Self
 
 from ela.orchestration.gst.config import SweepConfig
 from ela.orchestration.gst.findings import FindingsConfig
@@ -54,7 +57,7 @@ class SweepStages:
         return self.silver_arm + seed_prefix(k)
 
     @property
-    def retrieved(self) -> str:
+    def retrieval_file(self) -> str:
         """The run file of the images IIR (or the random draw) chose for this view's silver."""
         return f"{self.silver_arm}iir.json"
 
@@ -63,7 +66,7 @@ class SweepStages:
         """The reference rankings' per-round units of this view's gold (val and test)."""
         return f"eval/{self.models_arm}baselines.json"
 
-    def view(self, key: str) -> Any:
+    def view(self, key: str) -> Self:
         """The arm ``key`` (one of ``sweep.arms``, or ``regime``) as a view of this job."""
         cfg = dataclasses.replace(self.cfg, iterations=1, robustness=False, seeds=1, sweep=SweepConfig(),
                                   findings=FindingsConfig(resamples=self.cfg.findings.resamples))  # fmt: skip
@@ -94,12 +97,14 @@ class SweepStages:
 
     def run_sweep(self) -> None:
         """Each arm as one stage (``ablation/<key>``, ``regime``) whose stages nest under it."""
+        self.regions  # noqa: B018  (put before the views are made, so that they share its object-store copy)
         for key in self.sweep_keys():
             view = self.view(key)
             body = view.low_data if key == "regime" else view.ablation
             self.stage(view.arm.rstrip("/"), body, {"arm": key, **view.arm_params()})
 
     def arm_params(self) -> dict[str, Any]:
+        """The arm stage's MLflow params: the switches and the gold share its config has."""
         cfg = self.cfg
         return {
             "ppl": cfg.ppl,
@@ -119,12 +124,12 @@ class SweepStages:
     def low_data(self) -> dict:
         """The low-data arm: the first share of the job's gold training dialogs, its baselines and
         retrieval, then teacher, questioner and iteration 1 (``models``)."""
-        self.stage(f"{self.arm}gold", self.gold_prefix)
+        self.stage(f"{self.arm}gold", self.write_regime_gold)
         self.stage(f"{self.arm}baselines", self.score_baselines)
         self.stage(f"{self.arm}iir", lambda: self.retrieve(len(self.gold("train"))))
         return metric_view(self.models(0)["student-iter1"])
 
-    def gold_prefix(self) -> dict:
+    def write_regime_gold(self) -> dict:
         """The regime's gold training dialogs: the first ``sweep.gold_fraction / gold_fraction`` of the
         job's (at least 2), written where this view's ``gold("train")`` reads them."""
         from ela.platform.visdial import read_dialogs, write_dialogs

@@ -193,7 +193,8 @@ def test_the_report_file_has_every_claim_and_other_runs_load_by_id(tmp_path, mon
     store.write_json(UNITS, _run(ppl=False, gain=0.0))
     assert load_results("abc123", "findings.no_ppl", "ppl=false")["config"]["ppl"] is False
     assert load_results("", "findings.no_ppl", "ppl=false") == (
-        "not run: set findings.no_ppl=<run id> of this job with ppl=false"
+        "not run: set findings.no_ppl=<run id> of this job with ppl=false, or run the arm in this job "
+        "(sweep.*)"
     )
     assert "no report/units.json" in load_results("zzz999", "findings.regime", "another gold_fraction")
     assert "findings.regime=../x" in load_results("../x", "findings.regime", "another gold_fraction")

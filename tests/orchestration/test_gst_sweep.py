@@ -75,14 +75,19 @@ def test_one_job_runs_every_arm_and_its_findings_fill_the_ablation_and_low_data_
 @pytest.mark.parametrize(
     "overrides, expected",
     [
-        (["sweep.arms=[no-ppl,no-xyz]"], "sweep.arms=['no-ppl', 'no-xyz']: expected distinct names among"),
-        (
-            ["sweep.arms=[no-ppl,no-ppl]"],
-            "sweep.arms=['no-ppl', 'no-ppl']: expected distinct names among no-ppl",
-        ),
+        (["sweep.arms=[no-ppl,no-xyz]"], "sweep.arms=['no-ppl', 'no-xyz']: no arm no-xyz; expected distinct"),
+        (["sweep.arms=[no-ppl,no-ppl]"], "sweep.arms=['no-ppl', 'no-ppl']: no-ppl given twice; expected"),
         (["gold_fraction=0.3", "sweep.gold_fraction=0.3"], "sweep.gold_fraction=0.3: expected less than"),
-        (["sweep.arms=[no-mcr]", "findings.no_mcr=abc"], "findings.no_mcr: that arm is also run by this job"),
-        (["sweep.gold_fraction=0.1", "findings.regime=abc"], "findings.regime: that arm is also run by"),
+        (["ppl=false", "sweep.arms=[no-ppl,no-mcr]"], "sweep.arms=['no-ppl', 'no-mcr']: the job itself runs"),
+        (
+            ["dialog.mcr=false", "sweep.arms=[no-mcr]"],
+            "sweep.arms=['no-mcr']: the job itself runs no-mcr (dial",
+        ),
+        (["sweep.arms=[no-mcr]", "findings.no_mcr=abc"], "findings.no_mcr and sweep.arms=no-mcr: each names"),
+        (
+            ["sweep.gold_fraction=0.1", "findings.regime=abc"],
+            "findings.regime and sweep.gold_fraction=0.1: each",
+        ),
     ],
 )
 def test_a_sweep_the_job_cannot_run_is_refused_naming_the_key(overrides, expected):

@@ -104,3 +104,23 @@ def test_gst_findings_may_change_on_resume_and_nothing_else_of_its_results() -> 
         f"dialog.lr (started {lr}, now {lr * 2})",
         f"iterations (started {n}, now {n + 1})",
     ]
+
+
+def test_a_key_ela_gained_after_the_run_started_resumes_at_its_default_and_not_otherwise() -> None:
+    from ela.orchestration.gst.config import GSTConfig
+    from ela.orchestration.gst.stages import GSTJob
+
+    cfg = _driver_parsers()["gst"](["preset=smoke"])
+    logged = to_dict(cfg)
+    del logged["sweep"]  # a run from before the sweep: its config.json has no sweep.*
+    defaults = to_dict(GSTConfig())
+    again = to_dict(replace(cfg, resume="x"))
+    assert config_diff(logged, again, GSTJob.resume_may_change, defaults) == []
+    assert config_diff(logged, again, GSTJob.resume_may_change) == [  # without the schema's defaults
+        "sweep.arms (started '<absent>', now [])",
+        "sweep.gold_fraction (started '<absent>', now 0.0)",
+    ]
+    swept = to_dict(replace(cfg, resume="x", sweep=replace(cfg.sweep, arms=["no-ppl"])))
+    assert config_diff(logged, swept, GSTJob.resume_may_change, defaults) == [
+        "sweep.arms.0 (started '<absent>', now 'no-ppl')"
+    ]
