@@ -41,7 +41,7 @@ def sample(
     questions); n-grams the row itself produced are blocked too. With ``cfg.use_cache`` each step feeds
     only the newest token; without it the whole prefix is recomputed (same outputs, slower).
     """
-    b = memory.mask.shape[0]
+    b = memory.rows
     device = memory.mask.device
     tokens = torch.full((b, 1), bos, dtype=torch.long, device=device)
     caches = [{} for _ in model.blocks] if cfg.use_cache else None

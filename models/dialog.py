@@ -75,21 +75,43 @@ class DecoderBlock(nn.Module):
         x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal))))
         mk, mv = memory_kv
         cq = self.heads(self.q(self.ln2(x)))
-        x = x + self.drop(self.cross_out(self.merge(F.scaled_dot_product_attention(cq, mk, mv, memory_mask))))
+        group = cq.shape[0] // mk.shape[0]  # sequences per context (Memory.repeat)
+        if group > 1:  # fold them into the query axis: each query reads its own context's memory
+            b, h, t, dh = cq.shape
+            folded = cq.view(-1, group, h, t, dh).transpose(1, 2).reshape(-1, h, group * t, dh)
+            att = F.scaled_dot_product_attention(folded, mk, mv, memory_mask)
+            att = att.view(-1, h, group, t, dh).transpose(1, 2).reshape(b, h, t, dh)
+        else:
+            att = F.scaled_dot_product_attention(cq, mk, mv, memory_mask)
+        x = x + self.drop(self.cross_out(self.merge(att)))
         return x + self.drop(self.mlp(self.ln3(x)))
 
 
 @dataclass
 class Memory:
-    """The encoder's output for a batch of contexts, with each decoder block's keys and values."""
+    """The encoder's output for a batch of contexts, with each decoder block's keys and values.
+
+    ``group`` sequences are decoded per context (``repeat``): rows ``i * group … (i + 1) * group - 1`` of
+    the decoder batch read context ``i``, whose keys and values are stored once."""
 
     kv: list[tuple[torch.Tensor, torch.Tensor]]
     mask: torch.Tensor  # [B, 1, 1, M] True where the decoder may attend
+    group: int = 1
+
+    @property
+    def rows(self) -> int:
+        """Sequences in the decoder batch: contexts × ``group``."""
+        return self.mask.shape[0] * self.group
 
     def repeat(self, n: int) -> Memory:
-        """Each context ``n`` times in a row (to score or sample ``n`` sequences per context)."""
-        return Memory([(k.repeat_interleave(n, 0), v.repeat_interleave(n, 0)) for k, v in self.kv],
-                      self.mask.repeat_interleave(n, 0))  # fmt: skip
+        """Each context ``n`` times in a row (to score or sample ``n`` sequences per context), without
+        copying its keys and values: the decoder's cross-attention folds the ``n`` into its queries."""
+        return Memory(self.kv, self.mask, self.group * n)
+
+    def select(self, rows: torch.Tensor) -> Memory:
+        """The decoder rows ``rows`` (indices into ``range(self.rows)``) as a memory of group 1."""
+        contexts = rows // self.group
+        return Memory([(k[contexts], v[contexts]) for k, v in self.kv], self.mask[contexts])
 
 
 class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelConfig):

@@ -28,7 +28,7 @@ from ela.orchestration.gst.sweep import SweepStages
 from ela.orchestration.gst.visdial_import import import_visdial
 from ela.orchestration.job import StagedJob
 from ela.platform.visdial import read_dense_rounds, write_dense, write_dialogs
-from ela.workers.gst.actors import evaluate_checkpoint, robustness_of, train_dialog_model
+from ela.workers.gst.actors import evaluate_checkpoint, robustness_of, train_dialog_model, train_mlm_state
 from ela.workers.gst.baselines import AnswerPrior, RandomRanking
 from ela.workers.gst.data import GOLD_SPLITS, RegionWorker, SceneWorker, n_shards, read_regions, read_scenes
 from ela.workers.gst.roles import merge_units
@@ -190,19 +190,18 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         trained on the gold corpus recovers the masked tokens) and the coreference attack, on one dense
         round (drawn by seed) of each of the first ``robustness_dialogs`` val dialogs; the per-round
         NDCGs land in eval/."""
-        from ela.models.gst.mlm import train_mlm
-
         cfg, p = self.cfg, self.prefix(k)
         vocab = self.store.read_json("gold/vocab.json")
         corpus = [" ".join([d["caption"], *(x for r in d["rounds"] for x in (r["question"], r["answer"]))])
                   for d in self.gold("train")]  # fmt: skip
-        mlm = train_mlm(corpus, WordTokenizer(vocab), steps=cfg.mlm_steps, seed=cfg.seed)
+        # the MLM trains on one core while the other runs the attacks that need none (actors.py)
+        mlm = [train_mlm_state.remote(corpus, vocab, cfg.mlm_steps, cfg.seed)]
         checkpoints = {"teacher": self.state[f"{p}teacher"]["checkpoint"]}
         checkpoints |= {f"student-iter{i}": self.state[f"{p}iter{i}/student"]["checkpoint"]
                         for i in range(1, cfg.iterations + 1)}  # fmt: skip
         dialogs = self.gold("val")[: cfg.robustness_dialogs or None]
         dense = self.dense("val", per_dialog=1)
-        refs = {name: robustness_of.remote(path, dialogs, dense, self.regions, mlm.state_dict(), vocab,
+        refs = {name: robustness_of.remote(path, dialogs, dense, self.regions, mlm, vocab,
                                            cfg.epsilons, cfg.mask_rates, cfg.attack_seeds)
                 for name, path in checkpoints.items()}  # fmt: skip
         results = {name: ray.get(ref) for name, ref in refs.items()}

@@ -88,6 +88,45 @@ def test_cache_gives_the_same_logits_and_samples_as_recomputing():
     assert a == b
 
 
+def test_a_repeated_memory_decodes_as_copies_of_each_context_would():
+    """Memory.repeat stores each context once; every row must read its own context's keys and values,
+    exactly as if they had been copied once per row (and select picks rows of a repeated memory)."""
+    from ela.models.dialog import Memory
+
+    tok = _tokenizer()
+    model = _model(tok).eval()
+    regions, context, target = _batch(tok, [0, 3, 1])
+    memory = model.encode(regions, context)
+    copied = Memory([(k.repeat_interleave(4, 0), v.repeat_interleave(4, 0)) for k, v in memory.kv],
+                    memory.mask.repeat_interleave(4, 0))  # fmt: skip
+    tokens = target.repeat_interleave(4, 0)
+    grouped = memory.repeat(2).repeat(2)
+    assert grouped.rows == copied.rows == 12 and grouped.kv[0][0].shape[0] == 3
+    torch.testing.assert_close(model.decode(grouped, tokens), model.decode(copied, tokens), atol=0, rtol=0)
+    assert not torch.equal(model.decode(grouped, tokens)[0], model.decode(grouped, tokens)[4])
+    rows = torch.tensor([11, 0, 5])
+    picked = grouped.select(rows)
+    torch.testing.assert_close(model.decode(picked, tokens[rows]), model.decode(copied, tokens)[rows])
+    kw = dict(top_k=7, temperature=0.7, max_len=12, block_ngram=0)
+    a = sample(
+        model,
+        grouped,
+        tok.bos_id,
+        tok.eos_id,
+        SamplingConfig(**kw),
+        generator=torch.Generator().manual_seed(5),
+    )
+    b = sample(
+        model,
+        copied,
+        tok.bos_id,
+        tok.eos_id,
+        SamplingConfig(**kw),
+        generator=torch.Generator().manual_seed(5),
+    )
+    assert len(a) == 12 and a == b
+
+
 def test_ngram_blocking_never_repeats_a_banned_4gram():
     tok = _tokenizer()
     model = _model(tok).eval()

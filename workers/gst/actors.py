@@ -96,15 +96,31 @@ def evaluate_checkpoint(checkpoint: str, dialogs: list[dict], regions: dict, den
 
 
 @ray.remote(num_cpus=1)
-def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_state: dict,
+def train_mlm_state(corpus: list[str], vocab: list[str], steps: int, seed: int) -> dict:
+    """The dialog MLM of the random token attack (models/gst/mlm.py), trained here on one core while
+    the robustness tasks run the attacks that need no MLM; returns its state dict."""
+    from ela.models.gst.mlm import train_mlm
+
+    torch.set_num_threads(1)
+    return train_mlm(corpus, WordTokenizer(vocab), steps=steps, seed=seed).state_dict()
+
+
+@ray.remote(num_cpus=1)
+def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_state: list,
                   vocab: list[str], epsilons: list[float], rates: list[float],
                   seeds: int) -> dict:  # fmt: skip
-    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst/robustness.py)."""
+    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst/robustness.py). ``mlm_state`` is
+    ``[ref]``, the reference of :func:`train_mlm_state`'s result inside a list so that Ray does not wait
+    for it before the task starts: it is fetched only for the token attack, after the others."""
     from ela.models.gst.mlm import DialogMLM
     from ela.workers.gst.robustness import RobustnessEvaluator, load_synonyms, robustness_report
 
     torch.set_num_threads(1)
-    mlm = DialogMLM(len(vocab))
-    mlm.load_state_dict(mlm_state)
+
+    def mlm() -> DialogMLM:
+        model = DialogMLM(len(vocab))
+        model.load_state_dict(ray.get(mlm_state[0]))
+        return model.eval()
+
     evaluator = RobustnessEvaluator(checkpoint, dialogs, dense, regions)
-    return robustness_report(evaluator, mlm.eval(), load_synonyms(), epsilons, rates, seeds)
+    return robustness_report(evaluator, mlm, load_synonyms(), epsilons, rates, seeds)

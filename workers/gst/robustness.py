@@ -129,20 +129,25 @@ class RobustnessEvaluator:
         return self.ndcg(history)
 
 
-def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM, synonyms: dict,
-                      epsilons: Sequence[float], rates: Sequence[float], seeds: int) -> dict:  # fmt: skip
-    """Every attack's NDCG for one checkpoint: ``clean``, ``fgsm_<ε>``, ``tokens_<rate>`` (mean and std
-    over ``seeds``) and ``coreference``; and ``units``: the per-round NDCG, clean and under each FGSM ε
-    (``{"image_id", "round", "clean", "fgsm_<ε>"...}``), for pairing two models' drops round by round."""
+def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM | Callable[[], DialogMLM],
+                      synonyms: dict, epsilons: Sequence[float], rates: Sequence[float],
+                      seeds: int) -> dict:  # fmt: skip
+    """Every attack's NDCG for one checkpoint: ``clean``, ``fgsm_<ε>``, ``coreference`` and ``tokens_<rate>``
+    (mean and std over ``seeds``); and ``units``: the per-round NDCG, clean and under each FGSM ε
+    (``{"image_id", "round", "clean", "fgsm_<ε>"...}``), for pairing two models' drops round by round.
+    ``mlm`` may be a function that returns the MLM: it is called after the attacks that need none, so
+    the MLM can still be training meanwhile (workers/gst/actors.py)."""
     clean = evaluator.ndcg_rounds()
     out: dict = {"clean": float(clean.mean())}
     units = {**evaluator.units, "clean": clean.tolist()}
     for eps in epsilons:
         attacked = evaluator.ndcg_rounds(eps=eps)
         out[f"fgsm_{eps:g}"], units[f"fgsm_{eps:g}"] = float(attacked.mean()), attacked.tolist()
-    for rate in rates:
-        runs = torch.tensor([evaluator.random_tokens(rate, mlm, seed) for seed in range(seeds)])
-        out[f"tokens_{rate:g}"] = float(runs.mean())
-        out[f"tokens_{rate:g}_std"] = float(runs.std()) if seeds > 1 else 0.0
     out["coreference"] = evaluator.coreference(synonyms)
+    if rates:
+        model = mlm if isinstance(mlm, DialogMLM) else mlm()
+        for rate in rates:
+            runs = torch.tensor([evaluator.random_tokens(rate, model, seed) for seed in range(seeds)])
+            out[f"tokens_{rate:g}"] = float(runs.mean())
+            out[f"tokens_{rate:g}_std"] = float(runs.std()) if seeds > 1 else 0.0
     return {**out, "units": units}

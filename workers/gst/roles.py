@@ -65,7 +65,7 @@ class Questioner:
                 break
             self.stats["reasked"] += len(bad)
             rows = torch.tensor(bad)
-            again = Memory([(k[rows], v[rows]) for k, v in memory.kv], memory.mask[rows])
+            again = memory.select(rows)
             for i, q in zip(bad, self._sample(again, [banned[i] for i in bad], generator), strict=True):
                 out[i] = q
         if self.well_formed is not None:
