@@ -2,7 +2,10 @@
 
 (a) Incremental decoding with the key-value cache against recomputing the whole prefix at every step,
     on the same model, inputs and seeds: the outputs must be identical (goal: ≥ 3× faster).
-(b) Dialogs per second with 1 and 2 generator actors over the same shards of unlabeled images on the
+(b) Scoring VisDial's 100 answer options of a round (the evaluation and the attacks): the context's
+    keys and values stored once for its 100 options (``Memory.repeat``) against a copy per option, as
+    the decoder read them before; the scores must be identical.
+(c) Dialogs per second with 1 and 2 generator actors over the same shards of unlabeled images on the
     local Ray (the scaling ratio; two cores here).
 Models have random weights of the default preset's size: speed does not depend on what they learned.
 """
@@ -19,7 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ela.models.decoding import SamplingConfig, sample
-from ela.models.dialog import DialogModel, DialogModelConfig
+from ela.models.dialog import DialogModel, DialogModelConfig, Memory
 from ela.models.text import WordTokenizer
 
 WORDS = "what color is the mug bowl red blue green how many are there left right of it yes no"
@@ -29,6 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, default=64, help="dialogs decoded together")
     parser.add_argument("--max-len", type=int, default=25, help="tokens per generated sequence")
     parser.add_argument("--repeats", type=int, default=3, help="timed repetitions of the decoding case")
+    parser.add_argument("--rounds-scored", type=int, default=16, help="rounds of 100 options scored together")
     parser.add_argument("--images", type=int, default=48, help="unlabeled images for the actor case")
     parser.add_argument("--rounds", type=int, default=5, help="rounds per generated dialog")
     parser.add_argument("--d-model", type=int, default=128, help="dialog model width")
@@ -61,6 +65,42 @@ def bench_cache(args, tok: WordTokenizer) -> tuple[float, float, bool]:
             best = min(best, time.perf_counter() - start)
         times[use_cache] = best
     return times[True], times[False], outs[True] == outs[False]
+
+
+def bench_scoring(args, tok: WordTokenizer) -> tuple[float, float, bool]:
+    """(seconds with one stored memory per context, seconds with a copy per option, same scores) for
+    ``rounds_scored`` rounds of 100 options of 1-5 words, on one thread as the evaluator tasks run."""
+    model = _model(tok, args.d_model, args.max_len)
+    gen = torch.Generator().manual_seed(0)
+    b, k = args.rounds_scored, 100
+    regions = torch.randn(b, 65, 128, generator=gen)
+    context = torch.randint(6, len(tok), (b, 60), generator=gen)
+    lengths = torch.randint(1, 6, (b * k,), generator=gen)
+    options = torch.zeros(b * k, 7, dtype=torch.long)
+    for row, n in enumerate(lengths.tolist()):
+        options[row, 0], options[row, n + 1] = tok.bos_id, tok.eos_id
+        options[row, 1 : n + 1] = torch.randint(6, len(tok), (n,), generator=gen)
+
+    def copied(memory: Memory) -> Memory:
+        return Memory([(mk.repeat_interleave(k, 0), mv.repeat_interleave(k, 0)) for mk, mv in memory.kv],
+                      memory.mask.repeat_interleave(k, 0))  # fmt: skip
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    times, scores = {}, {}
+    try:
+        with torch.no_grad():
+            for name, expand in (("shared", lambda m: m.repeat(k)), ("copied", copied)):
+                best = float("inf")
+                for _ in range(args.repeats):
+                    start = time.perf_counter()
+                    memory = expand(model.encode(regions, context))
+                    scores[name] = model.token_logprobs(memory, options).sum(-1)
+                    best = min(best, time.perf_counter() - start)
+                times[name] = best
+    finally:
+        torch.set_num_threads(threads)
+    return times["shared"], times["copied"], torch.equal(scores["shared"], scores["copied"])
 
 
 def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:
@@ -103,6 +143,15 @@ def run(args: argparse.Namespace) -> int:
     table.add_row("key-value cache", f"{cached:.3f}", f"{args.batch / cached:.1f}", f"{naive / cached:.2f}x")
     console.print(table)
     console.print(f"same outputs with and without the cache: {'yes' if same else 'NO'} (goal: >= 3x faster)")
+    shared, copied, same_scores = bench_scoring(args, tok)
+    rounds = args.rounds_scored
+    table = Table(title=f"answer-option scoring: {rounds} rounds x 100 options, one thread")
+    for col in ("memory", "seconds", "rounds/s", "ratio"):
+        table.add_column(col, justify="right")
+    table.add_row("a copy per option (baseline)", f"{copied:.3f}", f"{rounds / copied:.1f}", "1.00x")
+    table.add_row("one per context", f"{shared:.3f}", f"{rounds / shared:.1f}", f"{copied / shared:.2f}x")
+    console.print(table)
+    console.print(f"same scores with one memory per context: {'yes' if same_scores else 'NO'}")
     with tempfile.TemporaryDirectory() as tmp:
         rates = bench_actors(args, tok, Path(tmp))
     table = Table(title=f"silver dialog generation: {args.images} images x {args.rounds} rounds")
@@ -111,4 +160,4 @@ def run(args: argparse.Namespace) -> int:
     table.add_row("1 (baseline)", f"{rates[1]:.2f}", "1.00x")
     table.add_row("2", f"{rates[2]:.2f}", f"{rates[2] / rates[1]:.2f}x")
     console.print(table)
-    return 0 if same else 1
+    return 0 if same and same_scores else 1

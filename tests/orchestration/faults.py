@@ -35,7 +35,7 @@ class WorkerKiller:
     while an actor's method runs (so the actor dies with a shard in flight) and ``ray::<function>``
     while a task runs. ``killed`` maps each name to the pid killed."""
 
-    def __init__(self, *names: str, poll: float = 0.05):
+    def __init__(self, *names: str, poll: float = 0.1):
         self.names, self.poll, self.killed = list(names), poll, {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -67,10 +67,12 @@ def wait_for_stage(home: Path, stage: str, timeout: float, alive=lambda: True) -
     ``timeout`` seconds pass or ``alive()`` turns false first."""
     deadline, checked = time.time() + timeout, time.time()
     while time.time() < deadline:
-        if time.time() - checked > 5:  # alive() may start a process: not at every poll
-            checked = time.time()
+        # alive() may start processes (a Ray CLI call costs seconds of a core the job needs): every
+        # 30 s, counted from when the last call returned
+        if time.time() - checked > 30:
             if not alive():
                 break
+            checked = time.time()
         for state_file in (home / "runs").glob("*/state.json") if (home / "runs").exists() else []:
             state = json.loads(state_file.read_text() or "{}")
             if stage in state:

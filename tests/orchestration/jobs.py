@@ -48,6 +48,8 @@ class JobCluster:
     def __init__(self, root: Path):
         self.root, self.token = root, root / "ray_token"
         self.env = job_env(root / "home", root, token=self.token)  # the cluster's own ELA_HOME
+        self._address = ""  # `ela cluster address`, asked once per cluster (each call imports Ray)
+        self._runtime_envs: dict[Path, str] = {}  # `ela cluster runtime-env` of each submitter's home
 
     def up(self, timeout: float = 300) -> None:
         run_ok(
@@ -58,16 +60,26 @@ class JobCluster:
 
     def down(self, timeout: float = 300) -> None:
         run_ok([ELA, "cluster", "down"], self.env, timeout)
+        self._address, self._runtime_envs = "", {}
+
+    @property
+    def address(self) -> str:
+        if not self._address:
+            self._address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
+        return self._address
+
+    def runtime_env(self, home: Path) -> str:
+        if home not in self._runtime_envs:
+            self._runtime_envs[home] = run_ok([ELA, "cluster", "runtime-env"], self.env_for(home), 60).strip()
+        return self._runtime_envs[home]
 
     def env_for(self, home: Path) -> dict[str, str]:
         """The environment of a submitter whose ELA_HOME is ``home`` (and who holds the cluster's token)."""
         return job_env(home, self.root, token=self.token)
 
     def _submit_cmd(self, driver: list[str], home: Path, *options: str) -> list[str]:
-        address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
-        runtime_env = run_ok([ELA, "cluster", "runtime-env"], self.env_for(home), 60).strip()
-        return [str(BIN / "ray"), "job", "submit", "--address", address, "--working-dir", ".",
-                "--runtime-env-json", runtime_env, *options, "--", "python", *driver]  # fmt: skip
+        return [str(BIN / "ray"), "job", "submit", "--address", self.address, "--working-dir", ".",
+                "--runtime-env-json", self.runtime_env(home), *options, "--", "python", *driver]  # fmt: skip
 
     def submit(self, driver: list[str], home: Path, timeout: float) -> str:
         """`ray job submit` of ``python *driver`` with the repo as working dir and the runtime env of a
@@ -84,8 +96,7 @@ class JobCluster:
 
     def job(self, verb: str, job_id: str, timeout: float = 120) -> str:
         """`ray job <verb> <job_id>` (stop, status, logs) on the cluster; returns what it printed."""
-        address = run_ok([ELA, "cluster", "address"], self.env, 60).strip()
-        return run_ok([str(BIN / "ray"), "job", verb, "--address", address, job_id], self.env, timeout)
+        return run_ok([str(BIN / "ray"), "job", verb, "--address", self.address, job_id], self.env, timeout)
 
     def is_running(self, job_id: str) -> bool:
         return any(s in self.job("status", job_id) for s in ("PENDING", "RUNNING"))
