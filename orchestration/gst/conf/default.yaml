@@ -1,5 +1,5 @@
 # The README's main job on the embedded default: the low-data regime of §3.5.3 (30% of the gold
-# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. 38.3 min measured on 2
+# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. 35.9 min measured on 2
 # cores with the CLIP cached (docs/gst.md, "What the default gave here").
 # 200 val dialogs with dense relevance on all 10 rounds: 2,000 paired rounds per model for the findings;
 # test keeps 20 (it is not in the findings). Each split is scored over both actors, so evaluation costs
