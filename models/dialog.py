@@ -60,7 +60,9 @@ class DecoderBlock(nn.Module):
         k, v = self.kv(memory).chunk(2, dim=-1)
         return self.heads(k), self.heads(v)
 
-    def forward(self, x, memory_kv, memory_mask, cache: dict | None = None):
+    def forward(self, x, memory_kv, memory_mask, cache: dict | None = None, group: int = 1):
+        """``x`` [B·group, T, d]: rows ``i * group … (i + 1) * group - 1`` read context ``i`` of
+        ``memory_kv`` ([B, h, M, dh] each) and ``memory_mask`` (:class:`Memory`)."""
         q, k, v = (self.heads(t) for t in self.qkv(self.ln1(x)).chunk(3, dim=-1))
         if cache is not None and "k" in cache:
             k, v = torch.cat([cache["k"], k], dim=2), torch.cat([cache["v"], v], dim=2)
@@ -75,7 +77,8 @@ class DecoderBlock(nn.Module):
         x = x + self.drop(self.self_out(self.merge(F.scaled_dot_product_attention(q, k, v, causal))))
         mk, mv = memory_kv
         cq = self.heads(self.q(self.ln2(x)))
-        group = cq.shape[0] // mk.shape[0]  # sequences per context (Memory.repeat)
+        if cq.shape[0] != mk.shape[0] * group:
+            raise ValueError(f"{cq.shape[0]} decoder rows for {mk.shape[0]} contexts x group {group}")
         if group > 1:  # fold them into the query axis: each query reads its own context's memory
             b, h, t, dh = cq.shape
             folded = cq.view(-1, group, h, t, dh).transpose(1, 2).reshape(-1, h, group * t, dh)
@@ -162,7 +165,7 @@ class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelC
         )
         x = self.tok(tokens) + self.dec_pos(pos)
         for i, blk in enumerate(self.blocks):
-            x = blk(x, memory.kv[i], memory.mask, None if caches is None else caches[i])
+            x = blk(x, memory.kv[i], memory.mask, None if caches is None else caches[i], memory.group)
         return self.head(self.ln_f(x))
 
     def token_logprobs(self, memory: Memory, target: torch.Tensor) -> torch.Tensor:

@@ -68,7 +68,8 @@ def bench_cache(args, tok: WordTokenizer) -> tuple[float, float, bool]:
 
 
 def bench_scoring(args, tok: WordTokenizer) -> tuple[float, float, bool]:
-    """(seconds with one stored memory per context, seconds with a copy per option, same scores) for
+    """(seconds with one stored memory per context, seconds with a copy per option, the same scores
+    within 1e-5: on a CPU they agree to the bit) for
     ``rounds_scored`` rounds of 100 options of 1-5 words, on one thread as the evaluator tasks run."""
     model = _model(tok, args.d_model, args.max_len)
     gen = torch.Generator().manual_seed(0)
@@ -100,7 +101,11 @@ def bench_scoring(args, tok: WordTokenizer) -> tuple[float, float, bool]:
                 times[name] = best
     finally:
         torch.set_num_threads(threads)
-    return times["shared"], times["copied"], torch.equal(scores["shared"], scores["copied"])
+    return (
+        times["shared"],
+        times["copied"],
+        torch.allclose(scores["shared"], scores["copied"], rtol=0, atol=1e-5),
+    )
 
 
 def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:

@@ -194,7 +194,7 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         vocab = self.store.read_json("gold/vocab.json")
         corpus = [" ".join([d["caption"], *(x for r in d["rounds"] for x in (r["question"], r["answer"]))])
                   for d in self.gold("train")]  # fmt: skip
-        # the MLM trains on one core while the other runs the attacks that need none (actors.py)
+        # the MLM trains on one core while the attack tasks run those that need none (actors.py)
         mlm = [train_mlm_state.remote(corpus, vocab, cfg.mlm_steps, cfg.seed)]
         checkpoints = {"teacher": self.state[f"{p}teacher"]["checkpoint"]}
         checkpoints |= {f"student-iter{i}": self.state[f"{p}iter{i}/student"]["checkpoint"]

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from ela.models.decoding import SamplingConfig, ngrams, sample
@@ -125,6 +126,8 @@ def test_a_repeated_memory_decodes_as_copies_of_each_context_would():
         generator=torch.Generator().manual_seed(5),
     )
     assert len(a) == 12 and a == b
+    with pytest.raises(ValueError, match="11 decoder rows for 3 contexts x group 4"):
+        model.decode(grouped, tokens[:11])
 
 
 def test_ngram_blocking_never_repeats_a_banned_4gram():

@@ -69,14 +69,16 @@ def wait_for_stage(home: Path, stage: str, timeout: float, alive=lambda: True) -
     while time.time() < deadline:
         # alive() may start processes (a Ray CLI call costs seconds of a core the job needs): every
         # 30 s, counted from when the last call returned
+        ended = False
         if time.time() - checked > 30:
-            if not alive():
-                break
+            ended = not alive()
             checked = time.time()
         for state_file in (home / "runs").glob("*/state.json") if (home / "runs").exists() else []:
             state = json.loads(state_file.read_text() or "{}")
             if stage in state:
                 return state
+        if ended:  # the state files were read once more after the job had ended
+            raise TimeoutError(f"stage {stage!r} not finished under {home}: the job ended before it")
         time.sleep(0.2)
     raise TimeoutError(f"stage {stage!r} not finished under {home} (waited up to {timeout:.0f} s)")
 

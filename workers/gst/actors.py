@@ -106,10 +106,10 @@ def train_mlm_state(corpus: list[str], vocab: list[str], steps: int, seed: int) 
 
 
 @ray.remote(num_cpus=1)
-def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_state: list,
+def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: dict, mlm_ref: list,
                   vocab: list[str], epsilons: list[float], rates: list[float],
                   seeds: int) -> dict:  # fmt: skip
-    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst/robustness.py). ``mlm_state`` is
+    """Every §3.6 attack's NDCG for one checkpoint (see workers/gst/robustness.py). ``mlm_ref`` is
     ``[ref]``, the reference of :func:`train_mlm_state`'s result inside a list so that Ray does not wait
     for it before the task starts: it is fetched only for the token attack, after the others."""
     from ela.models.gst.mlm import DialogMLM
@@ -119,7 +119,7 @@ def robustness_of(checkpoint: str, dialogs: list[dict], dense: dict, regions: di
 
     def mlm() -> DialogMLM:
         model = DialogMLM(len(vocab))
-        model.load_state_dict(ray.get(mlm_state[0]))
+        model.load_state_dict(ray.get(mlm_ref[0]))
         return model.eval()
 
     evaluator = RobustnessEvaluator(checkpoint, dialogs, dense, regions)
