@@ -22,7 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ela.models.decoding import SamplingConfig, sample
-from ela.models.dialog import DialogModel, DialogModelConfig, Memory
+from ela.models.dialog import DialogModel, DialogModelConfig
 from ela.models.text import WordTokenizer
 
 WORDS = "what color is the mug bowl red blue green how many are there left right of it yes no"
@@ -82,15 +82,13 @@ def bench_scoring(args, tok: WordTokenizer) -> tuple[float, float, bool]:
         options[row, 0], options[row, n + 1] = tok.bos_id, tok.eos_id
         options[row, 1 : n + 1] = torch.randint(6, len(tok), (n,), generator=gen)
 
-    def copied(memory: Memory) -> Memory:
-        return Memory([(mk.repeat_interleave(k, 0), mv.repeat_interleave(k, 0)) for mk, mv in memory.kv],
-                      memory.mask.repeat_interleave(k, 0))  # fmt: skip
-
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     times, scores = {}, {}
     try:
         with torch.no_grad():
+            # the baseline: every decoder row's own copy of its context's keys and values
+            copied = lambda m: m.repeat(k).select(torch.arange(b * k))  # noqa: E731
             for name, expand in (("shared", lambda m: m.repeat(k)), ("copied", copied)):
                 best = float("inf")
                 for _ in range(args.repeats):
@@ -137,25 +135,32 @@ def bench_actors(args, tok: WordTokenizer, folder: Path) -> dict[int, float]:
     return rates
 
 
+def ratio_table(title: str, what: str, unit: str, baseline: tuple[str, float, float],
+                other: tuple[str, float, float]) -> Table:  # fmt: skip
+    """One case against its baseline: (label, seconds, items) each, the ratio of their seconds."""
+    table = Table(title=title)
+    for col in (what, "seconds", f"{unit}/s", "ratio"):
+        table.add_column(col, justify="right")
+    for (label, seconds, items), ratio in ((baseline, 1.0), (other, baseline[1] / other[1])):
+        table.add_row(label, f"{seconds:.3f}", f"{items / seconds:.1f}", f"{ratio:.2f}x")
+    return table
+
+
 def run(args: argparse.Namespace) -> int:
     tok = WordTokenizer.build([WORDS, " ".join(f"word{i}" for i in range(600))])  # SimDial's vocabulary size
     console = Console()
     cached, naive, same = bench_cache(args, tok)
-    table = Table(title=f"incremental decoding: {args.batch} sequences x {args.max_len} tokens, one process")
-    for col in ("decoder", "seconds", "sequences/s", "ratio"):
-        table.add_column(col, justify="right")
-    table.add_row("recompute prefix (baseline)", f"{naive:.3f}", f"{args.batch / naive:.1f}", "1.00x")
-    table.add_row("key-value cache", f"{cached:.3f}", f"{args.batch / cached:.1f}", f"{naive / cached:.2f}x")
-    console.print(table)
+    title = f"incremental decoding: {args.batch} sequences x {args.max_len} tokens, one process"
+    baseline = ("recompute prefix (baseline)", naive, args.batch)
+    console.print(
+        ratio_table(title, "decoder", "sequences", baseline, ("key-value cache", cached, args.batch))
+    )
     console.print(f"same outputs with and without the cache: {'yes' if same else 'NO'} (goal: >= 3x faster)")
     shared, copied, same_scores = bench_scoring(args, tok)
     rounds = args.rounds_scored
-    table = Table(title=f"answer-option scoring: {rounds} rounds x 100 options, one thread")
-    for col in ("memory", "seconds", "rounds/s", "ratio"):
-        table.add_column(col, justify="right")
-    table.add_row("a copy per option (baseline)", f"{copied:.3f}", f"{rounds / copied:.1f}", "1.00x")
-    table.add_row("one per context", f"{shared:.3f}", f"{rounds / shared:.1f}", f"{copied / shared:.2f}x")
-    console.print(table)
+    title = f"answer-option scoring: {rounds} rounds x 100 options, one thread"
+    console.print(ratio_table(title, "memory", "rounds", ("a copy per option (baseline)", copied, rounds),
+                              ("one per context", shared, rounds)))  # fmt: skip
     console.print(f"same scores with one memory per context: {'yes' if same_scores else 'NO'}")
     with tempfile.TemporaryDirectory() as tmp:
         rates = bench_actors(args, tok, Path(tmp))

@@ -108,23 +108,9 @@ def test_a_repeated_memory_decodes_as_copies_of_each_context_would():
     rows = torch.tensor([11, 0, 5])
     picked = grouped.select(rows)
     torch.testing.assert_close(model.decode(picked, tokens[rows]), model.decode(copied, tokens)[rows])
-    kw = dict(top_k=7, temperature=0.7, max_len=12, block_ngram=0)
-    a = sample(
-        model,
-        grouped,
-        tok.bos_id,
-        tok.eos_id,
-        SamplingConfig(**kw),
-        generator=torch.Generator().manual_seed(5),
-    )
-    b = sample(
-        model,
-        copied,
-        tok.bos_id,
-        tok.eos_id,
-        SamplingConfig(**kw),
-        generator=torch.Generator().manual_seed(5),
-    )
+    cfg = SamplingConfig(top_k=7, temperature=0.7, max_len=12, block_ngram=0)
+    a, b = (sample(model, m, tok.bos_id, tok.eos_id, cfg, generator=torch.Generator().manual_seed(5))
+            for m in (grouped, copied))  # fmt: skip
     assert len(a) == 12 and a == b
     with pytest.raises(ValueError, match="11 decoder rows for 3 contexts x group 4"):
         model.decode(grouped, tokens[:11])

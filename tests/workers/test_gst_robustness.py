@@ -48,7 +48,7 @@ def test_fgsm_moves_every_region_by_epsilon_along_the_relevance_weighted_gradien
     assert nll(image + 1e-3 * delta.sign()) > nll(image)
     assert abs(ev.ndcg() - ev.ndcg(eps=0.0)) < 1e-12
     report = robustness_report(
-        ev, train_mlm(["a red mug"], ev.tok, steps=2), load_synonyms(), [0.1], [0.3], 2
+        ev, lambda: train_mlm(["a red mug"], ev.tok, steps=2), load_synonyms(), [0.1], [0.3], 2
     )
     assert set(report) == {"clean", "fgsm_0.1", "tokens_0.3", "tokens_0.3_std", "coreference", "units"}
     assert all(0.0 <= v <= 1.0 for k, v in report.items() if not k.endswith("std") and k != "units")

@@ -129,14 +129,14 @@ class RobustnessEvaluator:
         return self.ndcg(history)
 
 
-def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM | Callable[[], DialogMLM],
+def robustness_report(evaluator: RobustnessEvaluator, mlm: Callable[[], DialogMLM],
                       synonyms: dict, epsilons: Sequence[float], rates: Sequence[float],
                       seeds: int) -> dict:  # fmt: skip
     """Every attack's NDCG for one checkpoint: ``clean``, ``fgsm_<ε>``, ``coreference`` and ``tokens_<rate>``
     (mean and std over ``seeds``); and ``units``: the per-round NDCG, clean and under each FGSM ε
     (``{"image_id", "round", "clean", "fgsm_<ε>"...}``), for pairing two models' drops round by round.
-    ``mlm`` may be a function that returns the MLM: it is called after the attacks that need none, so
-    the MLM can still be training meanwhile (workers/gst/actors.py)."""
+    ``mlm()`` returns the MLM; it is called after the attacks that need none, so the MLM can still be
+    training meanwhile (workers/gst/actors.py)."""
     clean = evaluator.ndcg_rounds()
     out: dict = {"clean": float(clean.mean())}
     units = {**evaluator.units, "clean": clean.tolist()}
@@ -145,7 +145,7 @@ def robustness_report(evaluator: RobustnessEvaluator, mlm: DialogMLM | Callable[
         out[f"fgsm_{eps:g}"], units[f"fgsm_{eps:g}"] = float(attacked.mean()), attacked.tolist()
     out["coreference"] = evaluator.coreference(synonyms)
     if rates:
-        model = mlm if isinstance(mlm, DialogMLM) else mlm()
+        model = mlm()
         for rate in rates:
             runs = torch.tensor([evaluator.random_tokens(rate, model, seed) for seed in range(seeds)])
             out[f"tokens_{rate:g}"] = float(runs.mean())
