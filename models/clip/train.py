@@ -10,6 +10,7 @@ import torch
 
 from ela.models.clip.contrastive import clip_contrastive_loss
 from ela.models.clip.model import image_mean_std, image_size_of, images_to_tensor
+from ela.models.clip.vocabulary import train_caption_vocabulary
 from ela.platform.checks import above, at_least
 
 
@@ -62,9 +63,20 @@ def _shift(x: torch.Tensor, pixels: int, gen: torch.Generator) -> torch.Tensor:
 
 
 class ClipTrainer:
-    """Holds a model, its optimizer and schedule; ``fit_epoch`` runs one pass over given pairs."""
+    """Holds a model, its optimizer and schedule; ``fit_epoch`` runs one pass over given pairs.
 
-    def __init__(self, model: torch.nn.Module, cfg: TrainConfig, total_steps: int):
+    ``vocabulary`` (optional): the tokens of every caption it will train on; the token embedding
+    then trains only their rows (``vocabulary.py``: the same weights, fewer updates). A token outside
+    it reads its row as initialised and does not train, so pass the tokens of every training caption.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        cfg: TrainConfig,
+        total_steps: int,
+        vocabulary: torch.Tensor | None = None,
+    ):
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         # AdamW's second moments of rarely seen token embeddings decay into denormal floats, which the
@@ -72,6 +84,7 @@ class ClipTrainer:
         torch.set_flush_denormal(True)
         torch.manual_seed(cfg.seed)
         self.model, self.cfg, self.total_steps = model, cfg, max(1, total_steps)
+        self.trained_rows = 0 if vocabulary is None else train_caption_vocabulary(model, vocabulary)
         self.optimizer = torch.optim.AdamW(
             _param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.98)
         )

@@ -55,6 +55,8 @@ def checkpoint_path(cfg: PretrainConfig) -> Path:
     key = config_hash(
         {
             "format": FORMAT,  # a new checkpoint format is a new cache entry: old files are not read
+            # the init seeded by train.seed: checkpoints from before were one unseeded draw each
+            "init": "seeded",
             "clip": asdict(replace(cfg.clip, device="cpu")),
             "data": asdict(cfg.data),
             # where and on how many threads it trains does not change what it learns: one cache entry

@@ -153,3 +153,22 @@ def test_ray_tasks_render_the_same_step_shards_as_the_plain_path(ray_local, ela_
     for a, b in zip(by_ray[:3], by_process[:3], strict=True):  # images, actions, episodes
         np.testing.assert_array_equal(a, b)
     assert by_ray[3] == by_process[3]
+
+
+def test_a_learner_starts_and_trains_the_same_whatever_the_process_drew_before(ela_home):
+    from ela.models.clip.train import TrainConfig
+    from ela.workers.clip.learner import Learner
+
+    cfg = _write_store(ela_home, with_labels=False)
+    clip_cfg, train = ClipConfig(image_size=32), TrainConfig(batch_size=16, threads=1, epochs=1)
+    states = []
+    for draws in (0, 1000):
+        torch.rand(draws)  # what a Ray worker may have run before the Learner lands in it
+        learner = Learner(clip_cfg, train, cfg, str(ela_home))
+        start = {k: v.clone() for k, v in learner.model.state_dict().items()}
+        learner.fit_epoch(0)
+        states.append((start, learner.model.state_dict()))
+    (start_a, end_a), (start_b, end_b) = states
+    assert all(torch.equal(start_a[k], start_b[k]) for k in start_a)
+    assert all(torch.equal(end_a[k], end_b[k]) for k in end_a)
+    assert not torch.equal(start_a["text_projection"], end_a["text_projection"])  # and it trained

@@ -34,6 +34,9 @@ class Learner:
         if not train.threads:  # a Ray actor trains on the CPUs it was given (Ray sets no torch threads)
             train = replace(train, threads=_assigned_cpus())
         self.clip_cfg, self.train_cfg, self.data_cfg = clip, train, data
+        # the initial weights from the config's seed: a process's own torch seed is random (and a Ray
+        # worker may have drawn from it before), so an unseeded init gave a different model every run
+        torch.manual_seed(train.seed)
         self.model, _, self.tokenizer = create_clip(clip)
         self.images, meta = load_split(data, "train", home)
         self.meta = meta  # the final report's gripper probes fit on these scenes
@@ -44,7 +47,8 @@ class Learner:
         self.caption_ids = [[index[c] for c in m["captions"]] for m in meta]
         self.home = home
         total = steps_per_epoch(len(self.images), train.batch_size) * train.epochs
-        self.trainer = ClipTrainer(self.model, train, total_steps=total)
+        # the token embedding trains the caption vocabulary's rows only: the same weights, faster
+        self.trainer = ClipTrainer(self.model, train, total_steps=total, vocabulary=self.tokens)
 
     def n_pairs(self) -> int:
         """Training pairs held in memory."""
