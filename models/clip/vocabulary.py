@@ -31,7 +31,6 @@ class VocabularySubset(torch.nn.Module):
         self.register_buffer("used", used, persistent=False)
         self.register_buffer("index", index, persistent=False)
         self.weight = torch.nn.Parameter(full[used].clone())
-        self.num_embeddings, self.embedding_dim = full.shape
 
     def forward(self, text: torch.Tensor) -> torch.Tensor:
         rows = self.index[text]
@@ -72,12 +71,15 @@ def train_caption_vocabulary(model: torch.nn.Module, tokens: torch.Tensor) -> in
 
     Call it before the optimizer is built. Returns the rows that will train; 0 (and the model left as
     it is) where the model has no plain trainable ``token_embedding`` (an HF text tower, a frozen or
-    padded embedding), so any open_clip architecture trains as before.
+    padded embedding, or one whose table another layer shares, as a tied language-model head does),
+    so any open_clip architecture trains as before.
     """
     for name, module in model.named_modules():
         if not name.endswith("token_embedding") or type(module) is not torch.nn.Embedding:
             continue
-        if not module.weight.requires_grad or module.padding_idx is not None or module.max_norm is not None:
+        table = module.weight
+        shared = sum(p is table for _, p in model.named_parameters(remove_duplicate=False)) > 1
+        if not table.requires_grad or shared or module.padding_idx is not None or module.max_norm is not None:
             return 0
         parent = model.get_submodule(name.rpartition(".")[0]) if "." in name else model
         subset = VocabularySubset(module, tokens.reshape(-1))

@@ -70,10 +70,16 @@ def test_a_table_of_the_wrong_shape_is_refused_naming_the_key():
         subset.load_state_dict(state)
 
 
-def test_a_frozen_token_embedding_is_left_dense():
+def test_a_frozen_or_shared_token_embedding_is_left_dense():
     torch.manual_seed(0)
     model, _, tokenizer = create_clip(ClipConfig(image_size=32))
     model.token_embedding.weight.requires_grad_(False)
+    assert train_caption_vocabulary(model, tokenizer(CAPTIONS)) == 0
+    assert type(model.token_embedding) is torch.nn.Embedding
+    model, _, _ = create_clip(ClipConfig(image_size=32))
+    # a tied output head (open_clip's tie_lm_head) reads the whole table: no row may be left out
+    model.lm_head = torch.nn.Linear(128, 49408, bias=False)
+    model.lm_head.weight = model.token_embedding.weight
     assert train_caption_vocabulary(model, tokenizer(CAPTIONS)) == 0
     assert type(model.token_embedding) is torch.nn.Embedding
 
