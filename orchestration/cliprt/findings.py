@@ -27,6 +27,8 @@ ids (``claim_ids()``), with ``<family>`` common or novel:
     fig5.26/<family>/cliprt-vs-bc          choosing by language beats a classifier head
     deviation/<family>/film-vs-cliprt      the film context (not the paper's) beats eq. 5.3's sum
     deviation/point_to/film-vs-cliprt      the same on point_to, whose target only the instruction names
+    fig5.26/heldout/cliprt-vs-<other>      each of the four ablations on the held-out steps (offline)
+    deviation/heldout/film-vs-cliprt       the film context on the held-out steps (offline)
     baseline/heldout/<variant>-vs-majority   the offline check, for each learned variant
     baseline/<family>/<variant>-vs-random    closed-loop success over the random policy
 """
@@ -66,6 +68,10 @@ ABLATIONS = {  # arm B -> (id part, what CLIP-RT's win over it shows, the paper 
         "common": "not in Fig. 5.26 (its action-as-token model, OpenVLA: 51% vs CLIP-RT 54%)",
         "novel": "not in Fig. 5.26 (its action-as-token model, OpenVLA: 23% vs CLIP-RT 40%)"}),
 }  # fmt: skip
+OFFLINE_REF = (
+    "Fig. 5.26 measures closed-loop success; this row reads the same direction offline, on the held-out "
+    "teleoperated steps every variant is checked on (top-1 action = the step's)"
+)
 DEVIATION_REF = (
     "not in the paper: eq. 5.3 adds f(v) and g(l'), so the instruction adds a vote per action and cannot "
     "change the image's; the film context scales and shifts f(v) by g(l') (docs/cliprt.md)"
@@ -138,6 +144,21 @@ def deviation_claims() -> list[tuple[Claim, str, str, str]]:
                       LABELS["cliprt"], SUCCESS, 1, "mcnemar")  # fmt: skip
         out.append((claim, "cliprt_film", "cliprt", where))
     return out
+
+
+def offline_claims() -> list[tuple[Claim, str, str]]:
+    """The ablations and the film context on the held-out steps, each with its arms: the offline
+    reading of Fig. 5.26's directions, for a study whose closed-loop trials sit at the floor."""
+    out = []
+    for other, (part, shows, _) in ABLATIONS.items():
+        text = f"CLIP-RT beats {LABELS[other]} on held-out top-1 step accuracy ({shows}, offline)"
+        claim = Claim(f"fig5.26/heldout/{part}", text, OFFLINE_REF, LABELS["cliprt"], LABELS[other], STEP, 1,
+                      "mcnemar")  # fmt: skip
+        out.append((claim, "cliprt", other))
+    text = f"{LABELS['cliprt_film']} beats CLIP-RT on held-out top-1 step accuracy (offline)"
+    claim = Claim("deviation/heldout/film-vs-cliprt", text, DEVIATION_REF, LABELS["cliprt_film"],
+                  LABELS["cliprt"], STEP, 1, "mcnemar")  # fmt: skip
+    return [*out, (claim, "cliprt_film", "cliprt")]
 
 
 def heldout_claims() -> list[tuple[Claim, str]]:
@@ -214,6 +235,16 @@ def _heldout_arms(per_seed: Sequence[Mapping] | None, variant: str, majority: Se
     return _pooled(arms), _pooled([base] * len(arms)), ""
 
 
+def _heldout_pair(per_seed: Sequence[Mapping] | None, va: str, vb: str, majority: Sequence[int] | None,
+                  reasons: Mapping[str, str]) -> tuple[Any, Any, str]:  # fmt: skip
+    """Two variants' outcomes on the same held-out steps (one array, or one per seed, each), or why not."""
+    a, _, why = _heldout_arms(per_seed, va, majority, reasons)
+    if why:
+        return None, None, why
+    b, _, why = _heldout_arms(per_seed, vb, majority, reasons)
+    return (None, None, why) if why else (a, b, "")
+
+
 def cliprt_findings(
     per_seed: Sequence[Mapping[str, Mapping]] | None,
     majority: Sequence[int] | None,
@@ -230,8 +261,9 @@ def cliprt_findings(
         settings: ``n_resamples``, ``seed``, ``confidence`` of ``findings.evaluate``.
 
     Returns:
-        The ``FindingsReport`` of job ``cliprt``: Fig. 5.26's claims on Common and Novel, then the
-        offline check's margins over the majority action and the margins over the random policy.
+        The ``FindingsReport`` of job ``cliprt``: Fig. 5.26's claims on Common and Novel, the film
+        deviation, the same comparisons on the held-out steps, then the offline check's margins over
+        the majority action and the margins over the random policy.
     """
     reasons = dict(reasons or {})
     report = FindingsReport("cliprt")
@@ -241,6 +273,9 @@ def cliprt_findings(
             report.add(evaluate(claim, a, b, reason=why, **settings))
     for claim, va, vb, trials in deviation_claims():
         a, b, why = _success_arms(per_seed, va, vb, trials, reasons)
+        report.add(evaluate(claim, a, b, reason=why, **settings))
+    for claim, va, vb in offline_claims():
+        a, b, why = _heldout_pair(per_seed, va, vb, majority, reasons)
         report.add(evaluate(claim, a, b, reason=why, **settings))
     for claim, variant in heldout_claims():
         a, b, why = _heldout_arms(per_seed, variant, majority, reasons)

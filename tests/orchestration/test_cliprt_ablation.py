@@ -119,7 +119,9 @@ def test_the_findings_give_every_claim_its_row_from_constructed_results():
         assert {f"baseline/{family}/{v}-vs-random" for v in LEARNED} <= set(ids)
     assert {f"baseline/heldout/{v}-vs-majority" for v in LEARNED} <= set(ids) and len(ids) == len(
         set(ids)
-    ) == 29
+    ) == 34
+    offline = {f"fig5.26/heldout/cliprt-vs-{other}" for other in ("passive", "action", "zero", "bc")}
+    assert offline | {"deviation/heldout/film-vs-cliprt"} <= set(ids)
     assert {f"deviation/{scope}/film-vs-cliprt" for scope in ("common", "novel", "point_to")} <= set(ids)
     majority = [0, 1] * 20
     report = cliprt_findings([_seed(20, 20)], majority, n_resamples=2000)
@@ -130,6 +132,11 @@ def test_the_findings_give_every_claim_its_row_from_constructed_results():
     assert common.finding.effect == 1.0 and common.mean_a == 1.0 and common.mean_b == 0.0
     assert rows["fig5.26/novel/cliprt-vs-bc"].finding.n == 20  # open_drawer's trials only
     assert rows["baseline/heldout/cliprt-vs-majority"].finding.effect == 0.5
+    # the ablations offline: CLIP-RT right on every held-out step, the others on none, paired by step
+    offline = rows["fig5.26/heldout/cliprt-vs-passive"]
+    assert offline.finding.n == 40 and offline.verdict == "reproduced" and offline.finding.effect == 1.0
+    assert offline.claim.metric == rows["baseline/heldout/cliprt-vs-majority"].claim.metric
+    assert rows["deviation/heldout/film-vs-cliprt"].verdict == "contradicted"
     assert rows["baseline/heldout/bc-vs-majority"].verdict == "contradicted"  # 0 vs the majority's 50%
     assert rows["baseline/common/cliprt_zero-vs-random"].verdict == "inconclusive"  # both fail everywhere
     film = rows["deviation/point_to/film-vs-cliprt"]  # point_to's trials alone: the film arm fails them

@@ -9,11 +9,13 @@ image_size: 96
 # from the front view (held-out top-1 26.8% vs 18.0% for the majority action; front: below it)
 camera: wrist
 model: {clip: {pretrained: ela-sim}}  # the sim-pretrained tiny CLIP (resolved to its cached file)
-collect: {episodes: 5, actors: 2}
+# 20 demonstrations per task: on the same held-out split, CLIP-RT's held-out top-1 is 29.9% where the
+# majority action gets 20.3% (462 steps), and STD's gain over Passive reads offline (docs/cliprt.md)
+collect: {episodes: 20, actors: 2}
 std: {actors: 2, std: {trajectories: 2, attempts: 2}}
 pretrain: {scripted_episodes: 4, exploratory_episodes: 4, exploratory_steps: 10}
 # cosine schedule after warm-up, the logit scale and bias at their own rate (learner.logit_lr)
 pretrain_learner: {epochs: 6, batch_size: 32, lr: 3.0e-4, warmup_steps: 40}
 learner: {epochs: 8, batch_size: 32, lr: 3.0e-4, warmup_steps: 40}
-bc: {epochs: 3, batch_size: 32}
+bc: {epochs: 3, batch_size: 32, threads: 2}  # the stages run one at a time: both cores
 eval: {trials: 20, actors: 2, frame_every: 0}
