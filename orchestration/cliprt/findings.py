@@ -47,6 +47,7 @@ FAMILIES = ("common", "novel")
 LEARNED = ("cliprt", "cliprt_action", "cliprt_passive", "cliprt_zero", "bc", "cliprt_film")  # with margins
 FUSION_TASK = "point_to"  # the task an additive context cannot solve: three objects, the target named
 RANDOM, MAJORITY = "random", "majority"
+HELDOUT = "heldout"  # where a claim is read on the held-out steps, not on trials
 SUCCESS = "success (1/0 per trial, pooled over the family's tasks)"
 STEP = "held-out top-1 step accuracy (1/0 per teleoperated step)"
 MAJORITY_LABEL = "Majority action"
@@ -120,51 +121,44 @@ def paired_trials(
 # ------------------------------------------------------------------------------- the claims
 
 
-def ablation_claims(family: str) -> list[tuple[Claim, str, str]]:
-    """Fig. 5.26's claims on ``family``, each with the variants of its two arms."""
+def _scope(where: str) -> tuple[str, str]:
+    """(what a claim on ``where`` is measured on, in words; its metric): a family's trials, one
+    task's (point_to), or ``HELDOUT``, the held-out steps (the offline reading of the same claim)."""
+    if where == HELDOUT:
+        return "held-out top-1 step accuracy", STEP
+    return (f"the {where.capitalize()} tasks" if where in FAMILIES else where), SUCCESS
+
+
+def ablation_claims(where: str) -> list[tuple[Claim, str, str]]:
+    """Fig. 5.26's claims on ``where`` (a family, or ``HELDOUT``), each with the variants of its arms."""
+    on, metric = _scope(where)
     out = []
     for other, (part, shows, references) in ABLATIONS.items():
-        text = f"CLIP-RT beats {LABELS[other]} on the {family.capitalize()} tasks ({shows})"
-        claim = Claim(f"fig5.26/{family}/{part}", text, references[family], LABELS["cliprt"], LABELS[other],
-                      SUCCESS, 1, "mcnemar")  # fmt: skip
+        text = f"CLIP-RT beats {LABELS[other]} on {on} ({shows})"
+        reference = OFFLINE_REF if where == HELDOUT else references[where]
+        claim = Claim(f"fig5.26/{where}/{part}", text, reference, LABELS["cliprt"], LABELS[other], metric, 1,
+                      "mcnemar")  # fmt: skip
         out.append((claim, "cliprt", other))
     return out
 
 
 def deviation_claims() -> list[tuple[Claim, str, str, str]]:
-    """The film context against eq. 5.3's sum, each with its arms and its trials (a family, or
-    point_to alone)."""
+    """The film context against eq. 5.3's sum, each with its arms and where it is measured (a
+    family's trials, point_to's alone, or the held-out steps)."""
     out = []
-    for where in (*FAMILIES, FUSION_TASK):
-        scope = f"the {where.capitalize()} tasks" if where in FAMILIES else where
-        text = (
-            f"{LABELS['cliprt_film']} beats CLIP-RT on {scope} (the instruction can change the image's vote)"
-        )
+    for where in (*FAMILIES, FUSION_TASK, HELDOUT):
+        on, metric = _scope(where)
+        text = f"{LABELS['cliprt_film']} beats CLIP-RT on {on} (the instruction can change the image's vote)"
         claim = Claim(f"deviation/{where}/film-vs-cliprt", text, DEVIATION_REF, LABELS["cliprt_film"],
-                      LABELS["cliprt"], SUCCESS, 1, "mcnemar")  # fmt: skip
+                      LABELS["cliprt"], metric, 1, "mcnemar")  # fmt: skip
         out.append((claim, "cliprt_film", "cliprt", where))
     return out
-
-
-def offline_claims() -> list[tuple[Claim, str, str]]:
-    """The ablations and the film context on the held-out steps, each with its arms: the offline
-    reading of Fig. 5.26's directions, for a study whose closed-loop trials sit at the floor."""
-    out = []
-    for other, (part, shows, _) in ABLATIONS.items():
-        text = f"CLIP-RT beats {LABELS[other]} on held-out top-1 step accuracy ({shows}, offline)"
-        claim = Claim(f"fig5.26/heldout/{part}", text, OFFLINE_REF, LABELS["cliprt"], LABELS[other], STEP, 1,
-                      "mcnemar")  # fmt: skip
-        out.append((claim, "cliprt", other))
-    text = f"{LABELS['cliprt_film']} beats CLIP-RT on held-out top-1 step accuracy (offline)"
-    claim = Claim("deviation/heldout/film-vs-cliprt", text, DEVIATION_REF, LABELS["cliprt_film"],
-                  LABELS["cliprt"], STEP, 1, "mcnemar")  # fmt: skip
-    return [*out, (claim, "cliprt_film", "cliprt")]
 
 
 def heldout_claims() -> list[tuple[Claim, str]]:
     """The offline check's rows: each learned variant's held-out top-1 step accuracy over the
     majority action's."""
-    return [(baseline_claim(f"baseline/heldout/{v}-vs-{MAJORITY}", LABELS[v], MAJORITY_LABEL, STEP,
+    return [(baseline_claim(f"baseline/{HELDOUT}/{v}-vs-{MAJORITY}", LABELS[v], MAJORITY_LABEL, STEP,
                             reference=MAJORITY_REF, test="mcnemar"), v) for v in LEARNED]  # fmt: skip
 
 
@@ -235,13 +229,15 @@ def _heldout_arms(per_seed: Sequence[Mapping] | None, variant: str, majority: Se
     return _pooled(arms), _pooled([base] * len(arms)), ""
 
 
-def _heldout_pair(per_seed: Sequence[Mapping] | None, va: str, vb: str, majority: Sequence[int] | None,
-                  reasons: Mapping[str, str]) -> tuple[Any, Any, str]:  # fmt: skip
-    """Two variants' outcomes on the same held-out steps (one array, or one per seed, each), or why not."""
+def _arms(per_seed: Sequence[Mapping] | None, va: str, vb: str, where: str, majority: Sequence[int] | None,
+          reasons: Mapping[str, str]) -> tuple[Any, Any, str]:  # fmt: skip
+    """Two variants' outcomes on ``where``'s units: paired trials, or on ``HELDOUT`` the same held-out
+    steps (one array, or one per seed, each), or (None, None, why)."""
+    if where != HELDOUT:
+        return _success_arms(per_seed, va, vb, where, reasons)
     a, _, why = _heldout_arms(per_seed, va, majority, reasons)
-    if why:
-        return None, None, why
-    b, _, why = _heldout_arms(per_seed, vb, majority, reasons)
+    if not why:
+        b, _, why = _heldout_arms(per_seed, vb, majority, reasons)
     return (None, None, why) if why else (a, b, "")
 
 
@@ -261,21 +257,18 @@ def cliprt_findings(
         settings: ``n_resamples``, ``seed``, ``confidence`` of ``findings.evaluate``.
 
     Returns:
-        The ``FindingsReport`` of job ``cliprt``: Fig. 5.26's claims on Common and Novel, the film
-        deviation, the same comparisons on the held-out steps, then the offline check's margins over
-        the majority action and the margins over the random policy.
+        The ``FindingsReport`` of job ``cliprt``: Fig. 5.26's claims on Common, Novel and the held-out
+        steps, the film deviation on each, then the offline check's margins over the majority action
+        and the margins over the random policy.
     """
     reasons = dict(reasons or {})
     report = FindingsReport("cliprt")
-    for family in FAMILIES:
-        for claim, va, vb in ablation_claims(family):
-            a, b, why = _success_arms(per_seed, va, vb, family, reasons)
+    for where in (*FAMILIES, HELDOUT):
+        for claim, va, vb in ablation_claims(where):
+            a, b, why = _arms(per_seed, va, vb, where, majority, reasons)
             report.add(evaluate(claim, a, b, reason=why, **settings))
-    for claim, va, vb, trials in deviation_claims():
-        a, b, why = _success_arms(per_seed, va, vb, trials, reasons)
-        report.add(evaluate(claim, a, b, reason=why, **settings))
-    for claim, va, vb in offline_claims():
-        a, b, why = _heldout_pair(per_seed, va, vb, majority, reasons)
+    for claim, va, vb, where in deviation_claims():
+        a, b, why = _arms(per_seed, va, vb, where, majority, reasons)
         report.add(evaluate(claim, a, b, reason=why, **settings))
     for claim, variant in heldout_claims():
         a, b, why = _heldout_arms(per_seed, variant, majority, reasons)

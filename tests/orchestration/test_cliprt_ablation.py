@@ -166,6 +166,11 @@ def test_findings_rows_of_arms_not_run_are_missing_and_say_why():
     assert "CLIP-RT-Action (cliprt_action) not run" in rows["fig5.26/common/cliprt-vs-action"].reason
     assert rows["baseline/heldout/cliprt-vs-majority"].reason == "no held-out steps in this run"
     assert report.counts()["missing"] == len(claim_ids()) - 3  # passive, and CLIP-RT and Passive over random
+    # with held-out steps, the offline rows pair the variants that ran and name the one that did not
+    offline = {r.claim.id: r for r in cliprt_findings([seed], [0, 1] * 20, n_resamples=200).rows}
+    assert offline["fig5.26/heldout/cliprt-vs-passive"].finding.n == 40
+    assert "BC (bc) not run" in offline["fig5.26/heldout/cliprt-vs-bc"].reason
+    assert "CLIP-RT-FiLM (cliprt_film) not run" in offline["deviation/heldout/film-vs-cliprt"].reason
     json_rows = report.to_dict()["rows"]
     assert all(r["verdict"] == "missing" and r["effect"] is None and r["reason"] for r in json_rows
                if r["id"] not in ("fig5.26/common/cliprt-vs-passive", "baseline/common/cliprt-vs-random",

@@ -9,8 +9,8 @@ image_size: 96
 # from the front view (held-out top-1 26.8% vs 18.0% for the majority action; front: below it)
 camera: wrist
 model: {clip: {pretrained: ela-sim}}  # the sim-pretrained tiny CLIP (resolved to its cached file)
-# 20 demonstrations per task: on the same held-out split, CLIP-RT's held-out top-1 is 29.9% where the
-# majority action gets 20.3% (462 steps), and STD's gain over Passive reads offline (docs/cliprt.md)
+# 20 demonstrations per task: CLIP-RT's held-out top-1 29.9% vs the majority action's 20.3% on 462 steps
+# (+9.5 [+4.5, +14.5]), STD's gain over Passive +7.1 [+3.0, +11.3] offline (docs/cliprt.md, run 13beec60)
 collect: {episodes: 20, actors: 2}
 std: {actors: 2, std: {trajectories: 2, attempts: 2}}
 pretrain: {scripted_episodes: 4, exploratory_episodes: 4, exploratory_steps: 10}
