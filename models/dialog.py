@@ -3,11 +3,15 @@ a transformer decoder that generates the answer (teacher, student) or the questi
 
 Teacher ``P_T(a | v, d<t, q_t)``, questioner ``P_Q(q_t | v, d<t)`` and student share this
 architecture and are trained separately. Regions are CLIP image tokens (patch tokens plus the global
-token) from the backbone; text is word ids from :class:`ela.models.text.WordTokenizer`.
+token) from the backbone; text is word ids from :class:`ela.models.text.WordTokenizer`. With
+``DialogModelConfig.copy`` the decoder also points at the words of its context (a departure from
+§3.4.4's decoder for models trained from scratch on a few hundred dialogs: docs/gst.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import torch
@@ -34,6 +38,10 @@ class DialogModelConfig:
     # True: the text before the first [SEP] (the GST answerer's question, models/gst/data.py) gets its
     # own segment embedding, so the model can tell the question it answers from the history
     lead_segment: bool = False
+    # True: the decoder may copy a word of its context (question, caption, history) through a learned
+    # gate between the vocabulary and an attention over the context's words, a pointer-generator
+    # (See et al., 2017); absent from older checkpoints' configs
+    copy: bool = False
 
 
 class DecoderBlock(nn.Module):
@@ -100,6 +108,8 @@ class Memory:
     kv: list[tuple[torch.Tensor, torch.Tensor]]
     mask: torch.Tensor  # [B, 1, 1, M] True where the decoder may attend
     group: int = 1
+    copy_keys: torch.Tensor | None = None  # [B, L, d] the context words' keys (DialogModelConfig.copy)
+    text_ids: torch.Tensor | None = None  # [B, L] their word ids, 0 at pads
 
     @property
     def rows(self) -> int:
@@ -109,12 +119,15 @@ class Memory:
     def repeat(self, n: int) -> Memory:
         """Each context ``n`` times in a row (to score or sample ``n`` sequences per context), without
         copying its keys and values: the decoder's cross-attention folds the ``n`` into its queries."""
-        return Memory(self.kv, self.mask, self.group * n)
+        return dataclasses.replace(self, group=self.group * n)
 
     def select(self, rows: torch.Tensor) -> Memory:
         """The decoder rows ``rows`` (indices into ``range(self.rows)``) as a memory of group 1."""
         contexts = rows // self.group
-        return Memory([(k[contexts], v[contexts]) for k, v in self.kv], self.mask[contexts])
+        kv = [(k[contexts], v[contexts]) for k, v in self.kv]
+        if self.copy_keys is None:
+            return Memory(kv, self.mask[contexts])
+        return Memory(kv, self.mask[contexts], 1, self.copy_keys[contexts], self.text_ids[contexts])
 
 
 class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelConfig):
@@ -138,6 +151,8 @@ class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelC
         self.ln_f = nn.LayerNorm(d)
         self.head = nn.Linear(d, cfg.vocab_size, bias=False)
         self.head.weight = self.tok.weight  # tied input and output embeddings
+        if cfg.copy:
+            self.copy_key, self.copy_query, self.copy_gate = nn.Linear(d, d), nn.Linear(d, d), nn.Linear(d, 1)
         self.apply(_init)
 
     def encode(self, regions: torch.Tensor, context: torch.Tensor) -> Memory:
@@ -155,18 +170,40 @@ class DialogModel(nn.Module, VocabCheckpoint, kind="dialog", config=DialogModelC
         image = self.region_proj(regions) + self.segment.weight[0]
         pad = torch.cat([torch.zeros(b, r, dtype=torch.bool, device=context.device), context == 0], dim=1)
         hidden = self.encoder(torch.cat([image, text], dim=1), src_key_padding_mask=pad)
-        return Memory([blk.memory_kv(hidden) for blk in self.blocks], (~pad)[:, None, None, :])
+        kv, mask = [blk.memory_kv(hidden) for blk in self.blocks], (~pad)[:, None, None, :]
+        if not self.cfg.copy:
+            return Memory(kv, mask)
+        return Memory(kv, mask, 1, self.copy_key(hidden[:, r:]), context)
 
     def decode(self, memory: Memory, tokens: torch.Tensor, caches: list[dict] | None = None, start: int = 0):
-        """Logits [B, T, V] for decoder inputs ``tokens`` [B, T] at positions ``start``…; with ``caches``
-        (one dict per block) only the new tokens are computed and the caches grow."""
+        """Logits [B, T, V] (with copy, log-probabilities) for decoder inputs ``tokens`` [B, T] at positions
+        ``start``…; with ``caches`` (one dict per block) only the new tokens are computed and the caches
+        grow."""
         pos = torch.arange(start, start + tokens.shape[1], device=tokens.device).clamp(
             max=self.cfg.max_target
         )
         x = self.tok(tokens) + self.dec_pos(pos)
         for i, blk in enumerate(self.blocks):
             x = blk(x, memory.kv[i], memory.mask, None if caches is None else caches[i], memory.group)
-        return self.head(self.ln_f(x))
+        x = self.ln_f(x)
+        if not self.cfg.copy:
+            return self.head(x)
+        # log(g · P_vocab + (1 - g) · P_copy): normalized log-probabilities, which serve as logits
+        gate = self.copy_gate(x)
+        vocab = F.logsigmoid(gate) + self.head(x).log_softmax(-1)
+        return torch.logaddexp(vocab, F.logsigmoid(-gate) + torch.log(self.copy_probs(x, memory) + 1e-9))
+
+    def copy_probs(self, x: torch.Tensor, memory: Memory) -> torch.Tensor:
+        """P_copy(w) [B·group, T, V]: the attention of each decoder state in ``x`` [B·group, T, d] over
+        its context's words, summed per word id."""
+        keys, ids = memory.copy_keys, memory.text_ids
+        b, g, t = ids.shape[0], memory.group, x.shape[1]
+        query = self.copy_query(x).reshape(b, g * t, -1)  # each context's rows folded, as in DecoderBlock
+        att = (query @ keys.transpose(1, 2) / math.sqrt(keys.shape[-1])).masked_fill(ids[:, None] == 0, -1e9)
+        probs = att.softmax(-1)
+        out = probs.new_zeros(b, g * t, self.cfg.vocab_size)
+        out.scatter_add_(2, ids[:, None].expand(-1, g * t, -1), probs)
+        return out.view(b * g, t, -1)
 
     def token_logprobs(self, memory: Memory, target: torch.Tensor) -> torch.Tensor:
         """``target`` [B, S] = BOS w_1 … w_S EOS (0-padded) → log P(w_s | c, w_<s) [B, S-1], 0 at pads."""

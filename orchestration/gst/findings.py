@@ -8,13 +8,15 @@ the job's report) are plain JSON::
     {"config": {"ppl", "mcr", "iir", "gold_fraction", "tau", "iterations", "seed", "seeds"},
      "seeds": [{"eval": {model: units}, "robustness": {model: units} | None,
                 "silver": {"kept_right", "kept_judged", "dropped_right", "dropped_judged"} | None,
-                "judge": {"judged", "win", "lose", "first_right", "second_right"} | None}, ...]}
+                "judge": {"judged", "win", "lose", "first_right", "second_right"} | None,
+                "other_image": units | None}, ...]}
 
 with one entry per training seed; ``units`` are ``visdial_protocol``'s (``image_id``, ``round``,
-``rank``, ``ndcg``) or the robustness report's (``clean``, ``fgsm_<ε>``). The rows of the PPL/MCR/IIR
-ablations and of Table 3.3's other gold fraction read the same layout from the job's own sweep arms
-(orchestration/gst/sweep.py) or from another job's ``report/units.json`` (``findings.*`` in the
-config); without either they are ``missing`` and say why.
+``rank``, ``ndcg``) or the robustness report's (``clean``, ``fgsm_<ε>``); ``other_image`` the teacher's
+on val with every image's regions swapped for another val image's (what it scores without looking).
+The rows of the PPL/MCR/IIR ablations and of Table 3.3's other gold fraction read the same layout from
+the job's own sweep arms (orchestration/gst/sweep.py) or from another job's ``report/units.json``
+(``findings.*`` in the config); without either they are ``missing`` and say why.
 """
 
 from __future__ import annotations
@@ -30,7 +32,15 @@ from ela.orchestration.findings import Claim, FindingsReport, Row, baseline_marg
 from ela.platform.checks import above, at_least
 from ela.platform.store import RunStore
 
-__all__ = ["CLAIMS", "FindingsConfig", "FindingsReport", "gst_findings", "load_results", "teacher_margin"]
+__all__ = [
+    "CLAIMS",
+    "FindingsConfig",
+    "FindingsReport",
+    "gst_findings",
+    "image_margin",
+    "load_results",
+    "teacher_margin",
+]
 
 UNITS = "report/units.json"  # a run's per-unit results, in its run directory
 TEACHER, STUDENT = "teacher", "student-iter1"
@@ -197,6 +207,8 @@ def gst_findings(
     report.add(_fgsm(run, epsilon, settings))
     report.add(_judge(seeds, settings))
     report.add(_ppl_filter(run, settings))
+    if TEACHER in evals:
+        report.add(image_margin(evals[TEACHER], [s.get("other_image") for s in seeds], **settings))
     for model in models:
         for name, label in BASELINES.items():
             for metric in METRICS:
@@ -321,6 +333,17 @@ def _baseline(model: str, name: str, label: str, metric: str, units: list, basel
         return baseline_margin(id, model, label, text, None, None, reason=reason)
     a, b = _paired_seeds(units, [baselines[name]] * len(units), metric)
     return baseline_margin(id, model, label, text, a, b, **settings)
+
+
+def image_margin(teacher: Sequence[Mapping], other: Sequence[Mapping | None], **settings: Any) -> Row:
+    """What the image adds: the teacher's NDCG on each val round with its own image's regions against
+    the same teacher with another val image's (per seed; ``other`` None where a run did not score it)."""
+    id, label = f"baseline/{TEACHER}/other-image/ndcg", "the same teacher on another image's regions"
+    if any(o is None for o in other):
+        reason = "the teacher was not scored on other images' regions (a run from before the row)"
+        return baseline_margin(id, TEACHER, label, METRICS["ndcg"], None, None, reason=reason)
+    a, b = _paired_seeds(teacher, other, "ndcg")
+    return baseline_margin(id, TEACHER, label, METRICS["ndcg"], a, b, **settings)
 
 
 def teacher_margin(teacher: Mapping, prior: Mapping, **settings: Any) -> Row:

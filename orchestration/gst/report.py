@@ -3,7 +3,7 @@ samples (a scene beside its gold and its silver dialog)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import matplotlib
 
@@ -68,6 +68,44 @@ def log_report(tracker, rows: dict[str, dict], say: Callable[[str], None]) -> No
     if "ndcg" in rows["teacher"] and "ndcg" in rows[last]:
         delta = 100 * (rows[last]["ndcg"] - rows["teacher"]["ndcg"])
         say(f"{last} vs teacher: NDCG {delta:+.2f} points")
+
+
+def kind_ndcg(units: Mapping[str, Mapping], kinds: Mapping[tuple[int, int], str]) -> dict[str, dict]:
+    """Mean NDCG per question kind: ``units`` name → per-round values (``image_id``, ``round`` 1-based,
+    ``ndcg``, as workers/gst/roles.visdial_protocol writes them), ``kinds`` (image_id, round) → the
+    round's question kind. → ``{name: {kind: mean}}`` over the annotated rounds, with ``"all"``."""
+    out = {}
+    for name, u in units.items():
+        values: dict[str, list[float]] = {}
+        for image_id, t, v in zip(u["image_id"], u["round"], u["ndcg"], strict=True):
+            if v is not None:
+                values.setdefault(kinds.get((image_id, t), "other"), []).append(v)
+                values.setdefault("all", []).append(v)
+        out[name] = {kind: float(np.mean(v)) for kind, v in values.items()}
+    return out
+
+
+def log_kinds(tracker, units: Mapping[str, Mapping], kinds: Mapping[tuple[int, int], str]) -> str:
+    """report/kinds.txt: NDCG by question kind for the answer prior and every model, the rounds of each
+    kind counted: where a model reads the image and the caption, and where it only knows the prior."""
+    means = kind_ndcg(units, kinds)
+    counts: dict[str, int] = {}
+    for kind in kinds.values():
+        counts[kind] = counts.get(kind, 0) + 1
+    table = Table(title="NDCG by question kind (percent, validation dense rounds)")
+    table.add_column("kind")
+    table.add_column("rounds", justify="right")
+    for name in means:
+        table.add_column(name, justify="right")
+    order = sorted(counts, key=lambda k: -counts[k]) + ["all"]
+    for kind in order:
+        cells = [f"{100 * m[kind]:.1f}" if kind in m else "-" for m in means.values()]
+        table.add_row(kind, str(len(kinds) if kind == "all" else counts[kind]), *cells)
+    console = Console(record=True, width=40 + 14 * len(means))
+    console.print(table)
+    text = console.export_text()
+    tracker.log_text(text, "report/kinds.txt")
+    return text
 
 
 def sample_figure(samples: Sequence[tuple]):

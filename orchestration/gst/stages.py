@@ -19,11 +19,12 @@ from ela.orchestration.gst.findings import (
     UNITS,
     FindingsReport,
     gst_findings,
+    image_margin,
     load_results,
     teacher_margin,
 )
 from ela.orchestration.gst.iteration import IterationStages, metric_view, write_compact
-from ela.orchestration.gst.report import log_report, log_robustness
+from ela.orchestration.gst.report import log_kinds, log_report, log_robustness
 from ela.orchestration.gst.sweep import SweepStages
 from ela.orchestration.gst.visdial_import import import_visdial
 from ela.orchestration.job import StagedJob
@@ -89,6 +90,10 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         teacher = self.state[f"{p}teacher"]["checkpoint"]
         rows = {"teacher": self.stage(f"{p}eval/teacher", lambda: self.evaluate(teacher, f"{p}teacher"),
                                       {"model": "teacher", "iteration": 0})}  # fmt: skip
+        # the same teacher on other images' regions: what the image adds, before the check says it
+        other = f"{p}teacher-other-image"
+        self.stage(f"{p}eval/teacher-other-image", lambda: self.evaluate(teacher, other, True),
+                   {"model": "teacher", "regions": "another val image's"})  # fmt: skip
         self.stage(f"{p}check/teacher", lambda: self.offline_check(k))  # before the silver is generated
         for it in range(1, cfg.iterations + 1):
             params = {"iteration": it, "teacher": f"student-iter{it - 1}" if it > 1 else "teacher"}
@@ -102,6 +107,12 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
     def report(self, rows: dict[str, dict]) -> None:
         """The teacher-vs-students table, then the findings (report/findings.{json,md}, logged)."""
         log_report(self.tracker, rows, self.say)
+        if not self.cfg.visdial.train:  # SimDial's question kinds (sim/gst/question_forms.py)
+            units = {"answer prior": self.store.read_json(self.baseline_units)["prior"]["val"],
+                     **self.seed_results(0)["eval"]}  # fmt: skip
+            self.say(
+                "NDCG by question kind (report/kinds.txt):\n" + log_kinds(self.tracker, units, self.kinds())
+            )
         self._findings = self.findings().save(self.store, self.tracker)
 
     def summary(self) -> str:
@@ -109,6 +120,24 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         if self._findings:  # the job's log ends with the findings table
             print(self._findings, end="", flush=True)
         return text
+
+    def other_image_regions(self):
+        """Each val image's regions replaced by another val image's (a cycle through an order drawn by
+        the job's seed, so none keeps its own): what a model scores on them is what it knows without
+        looking, and the row ``baseline/teacher/other-image/ndcg`` is what the image adds."""
+        regions = read_regions(self.store, "val")
+        order = sorted(regions)
+        random.Random(self.cfg.seed).shuffle(order)
+        return ray.put({i: regions[order[(n + 1) % len(order)]] for n, i in enumerate(order)})
+
+    def kinds(self) -> dict[tuple[int, int], str]:
+        """(image_id, round 1-based) → the kind of each val round's question (``other`` outside SimDial's)."""
+        from ela.sim.gst.question_forms import question_kind
+        from ela.sim.world.objects import CATEGORIES
+
+        categories = tuple(sorted(CATEGORIES))
+        return {(d["image_id"], t + 1): question_kind(r["question"], categories) or "other"
+                for d in self.gold("val") for t, r in enumerate(d["rounds"])}  # fmt: skip
 
     def score_baselines(self) -> dict:
         """The reference rankings (workers/gst/baselines.py) on val and test: the text-only answer prior
@@ -133,11 +162,17 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         if not any(v is not None for v in teacher["ndcg"]):
             self.say("offline check skipped: no dense relevance on val")
             return {}
-        row = teacher_margin(teacher, prior, n_resamples=self.cfg.findings.resamples, seed=self.cfg.seed)
+        settings = {"n_resamples": self.cfg.findings.resamples, "seed": self.cfg.seed}
+        row = teacher_margin(teacher, prior, **settings)
         f = row.finding
         interval = f"[{100 * f.low:+.2f}, {100 * f.high:+.2f}]"
         self.say(f"offline check: teacher - answer prior NDCG {100 * f.effect:+.2f} points {interval} over "
                  f"{f.n} rounds, p={f.p_value:.3g}: {f.verdict}", verdict=f.verdict)  # fmt: skip
+        other = self.store.read_json(self.state[f"{self.prefix(k)}eval/teacher-other-image"]["units"])["val"]
+        g = image_margin([teacher], [other], **settings).finding
+        interval = f"[{100 * g.low:+.2f}, {100 * g.high:+.2f}]"
+        self.say(f"offline check: teacher on its own image - on another image's regions NDCG "
+                 f"{100 * g.effect:+.2f} points {interval}: {g.verdict}")  # fmt: skip
         return {"ndcg_margin": f.effect, "ndcg_margin_low": f.low, "ndcg_margin_high": f.high,
                 "p_value": f.p_value, "rounds": f.n, "verdict": f.verdict}  # fmt: skip
 
@@ -175,6 +210,7 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         stages = {"teacher": f"{self.model_prefix(k)}eval/teacher"}
         stages |= {f"student-iter{i}": f"{p}iter{i}/evaluate" for i in range(1, cfg.iterations + 1)}
         evals = {model: read(self.state[stage]["units"])["val"] for model, stage in stages.items()}
+        other = self.state.get(f"{self.model_prefix(k)}eval/teacher-other-image")  # absent in older runs
         robust = read(self.state[f"{p}robustness"]["units"]) if cfg.robustness else None
         judged = [self.state[f"{p}iter{i}/judge"] for i in range(1, cfg.iterations + 1)]
         silver = judge = None  # real VisDial: no scene graph to judge against
@@ -183,7 +219,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
             silver = {key: sum(j[key] for j in judged) for key in keys}  # every iteration's filter
             keys = ("judged", "win", "lose", "tie", "first_right", "second_right")
             judge = {key: judged[0][key] for key in keys}  # iteration 1 vs the first teacher (Table 3.5)
-        return {"eval": evals, "robustness": robust, "silver": silver, "judge": judge}
+        return {"eval": evals, "robustness": robust, "silver": silver, "judge": judge,
+                "other_image": read(other["units"])["val"] if other else None}  # fmt: skip
 
     def robustness(self, k: int) -> dict:
         """§3.6: NDCG of the teacher and each student under FGSM, the random token attack (a dialog MLM
@@ -317,17 +354,17 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         )
         return {**metrics, "checkpoint": path}
 
-    def evaluate(self, checkpoint: str, name: str) -> dict:
+    def evaluate(self, checkpoint: str, name: str, other_image: bool = False) -> dict:
         """The VisDial protocol on val (and on test when the run has one), each split's dialogs over
         ``actors`` tasks; test metrics are prefixed. Both splits' per-round units (roles.visdial_protocol)
-        go to ``eval/<name>.json``."""
-        parts, splits = max(1, self.cfg.actors), self.eval_splits()
+        go to ``eval/<name>.json``. ``other_image``: val only, each dialog read with another val image's
+        regions (``other_image_regions``)."""
+        parts, splits = max(1, self.cfg.actors), ["val"] if other_image else self.eval_splits()
+        regions = self.other_image_regions() if other_image else self.regions
         jobs = [(split, dialogs[i::parts]) for split in splits
                 for dialogs in [self.gold(split)] for i in range(min(parts, len(dialogs)))]  # fmt: skip
         dense = {split: ray.put(self.dense(split)) for split in splits}
-        refs = [
-            evaluate_checkpoint.remote(checkpoint, chunk, self.regions, dense[split]) for split, chunk in jobs
-        ]
+        refs = [evaluate_checkpoint.remote(checkpoint, chunk, regions, dense[split]) for split, chunk in jobs]
         results = ray.get(refs)
         out, units = {}, {}
         for split in splits:

@@ -72,9 +72,10 @@ def test_learns_to_answer_from_the_image_and_scores_the_true_option_highest():
     assert [tok.decode(o) for o in out] == [f"it is {c}" for c in COLORS]
 
 
-def test_cache_gives_the_same_logits_and_samples_as_recomputing():
+@pytest.mark.parametrize("copy", [False, True])
+def test_cache_gives_the_same_logits_and_samples_as_recomputing(copy):
     tok = _tokenizer()
-    model = _model(tok).eval()
+    model = _model(tok, copy=copy).eval()
     regions, context, target = _batch(tok, [0, 3])
     memory = model.encode(regions, context)
     full = model.decode(memory, target)
@@ -89,17 +90,22 @@ def test_cache_gives_the_same_logits_and_samples_as_recomputing():
     assert a == b
 
 
-def test_a_repeated_memory_decodes_as_copies_of_each_context_would():
-    """Memory.repeat stores each context once; every row must read its own context's keys and values,
-    exactly as if they had been copied once per row (and select picks rows of a repeated memory)."""
+@pytest.mark.parametrize("copy", [False, True])
+def test_a_repeated_memory_decodes_as_copies_of_each_context_would(copy):
+    """Memory.repeat stores each context once; every row must read its own context's keys and values
+    (and, with copy, its own context's words), exactly as if they had been copied once per row (and
+    select picks rows of a repeated memory)."""
     from ela.models.dialog import Memory
 
     tok = _tokenizer()
-    model = _model(tok).eval()
+    model = _model(tok, copy=copy).eval()
     regions, context, target = _batch(tok, [0, 3, 1])
+    context = torch.cat([context, torch.tensor([tok.encode(c) for c in ("red", "blue", "green")])], 1)
     memory = model.encode(regions, context)
+    words = {} if not copy else {"copy_keys": memory.copy_keys.repeat_interleave(4, 0),
+                                 "text_ids": memory.text_ids.repeat_interleave(4, 0)}  # fmt: skip
     copied = Memory([(k.repeat_interleave(4, 0), v.repeat_interleave(4, 0)) for k, v in memory.kv],
-                    memory.mask.repeat_interleave(4, 0))  # fmt: skip
+                    memory.mask.repeat_interleave(4, 0), **words)  # fmt: skip
     tokens = target.repeat_interleave(4, 0)
     grouped = memory.repeat(2).repeat(2)
     assert grouped.rows == copied.rows == 12 and grouped.kv[0][0].shape[0] == 3
@@ -114,6 +120,38 @@ def test_a_repeated_memory_decodes_as_copies_of_each_context_would():
     assert len(a) == 12 and a == b
     with pytest.raises(ValueError, match="11 decoder rows for 3 contexts x group 4"):
         model.decode(grouped, tokens[:11])
+
+
+def _told(tok: WordTokenizer, colors: list[str]):
+    """The context tells the cup's colour ("the cup is blue", then the question); the image says nothing."""
+    question = tok.encode("what color is the cup ?")
+    context = torch.tensor([[*tok.encode(f"the cup is {c}"), tok.sep_id, *question] for c in colors])
+    target = torch.tensor([[tok.bos_id, *tok.encode(f"it is {c}"), tok.eos_id] for c in colors])
+    return torch.zeros(len(colors), 3, 8), context, target
+
+
+@pytest.mark.parametrize("copy", [False, True])
+def test_the_copy_decoder_answers_with_a_context_word_it_never_produced_in_training(copy):
+    """With copy, the decoder learns to point at the colour its context names and so answers with a
+    colour it never produced in training (yellow); without copy it cannot prefer that answer."""
+    tok = _tokenizer()
+    model = _model(tok, copy=copy)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    for step in range(200):
+        regions, context, target = _told(tok, [COLORS[(step + i) % 3] for i in range(6)])
+        loss = model.loss(regions, context, target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    regions, context, _ = _told(tok, COLORS)
+    options = torch.tensor([[[tok.bos_id, *tok.encode(f"it is {c}"), tok.eos_id] for c in COLORS]] * 4)
+    best = model.score_options(regions, context, options).argmax(-1).tolist()
+    if copy:  # the mixture is a distribution: its log-probabilities serve as the logits
+        probs = model.decode(model.encode(regions, context), options[:, 0]).exp().sum(-1)
+        torch.testing.assert_close(probs, torch.ones_like(probs))
+    assert best[:3] == [0, 1, 2]
+    assert (best[3] == 3) is copy
 
 
 def test_ngram_blocking_never_repeats_a_banned_4gram():

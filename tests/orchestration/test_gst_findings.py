@@ -204,5 +204,26 @@ def test_the_report_file_has_every_claim_and_other_runs_load_by_id(tmp_path, mon
     report.write(store)
     written = json.loads((tmp_path / "home" / "runs" / "abc123" / JSON_NAME).read_text())
     ids = {row["id"] for row in written["rows"]}
-    assert set(CLAIMS) <= ids and len(ids) == len(CLAIMS) + 3 * 2 * 2
+    assert set(CLAIMS) <= ids and len(ids) == len(CLAIMS) + 3 * 2 * 2 + 1  # and the image row
     assert {row["verdict"] for row in written["rows"] if row["id"] == "t3.2/no-ppl"} == {"reproduced"}
+
+
+def test_ndcg_by_question_kind_averages_the_annotated_rounds_of_each_kind():
+    from ela.orchestration.gst.report import kind_ndcg
+
+    units = {"teacher": {"image_id": [1, 1, 2, 2], "round": [1, 2, 1, 2], "ndcg": [0.5, None, 1.0, 0.25]}}
+    kinds = {(1, 1): "color", (1, 2): "table", (2, 1): "color"}  # (2, 2) is none of SimDial's forms
+    means = kind_ndcg(units, kinds)["teacher"]
+    assert means == {"color": 0.75, "other": 0.25, "all": pytest.approx(1.75 / 3)}
+
+
+def test_the_image_row_pairs_the_teacher_with_itself_on_other_images():
+    run = _run()
+    teacher = run["seeds"][0]["eval"]["teacher"]
+    rows = _rows(gst_findings(run, _baselines(run), **SETTINGS))  # a run from before the row
+    assert rows["baseline/teacher/other-image/ndcg"].verdict == "missing"
+    assert "other images' regions" in rows["baseline/teacher/other-image/ndcg"].reason
+    run["seeds"][0]["other_image"] = {**teacher, "ndcg": (np.array(teacher["ndcg"]) - 0.05).tolist()}
+    row = _rows(gst_findings(run, _baselines(run), **SETTINGS))["baseline/teacher/other-image/ndcg"]
+    assert row.verdict == "reproduced" and row.finding.n == DIALOGS * ROUNDS
+    assert row.finding.effect == pytest.approx(0.05)

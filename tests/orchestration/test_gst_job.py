@@ -102,7 +102,8 @@ def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_hold
     assert kept == sum(r["ppl"] < 50.0 for d in silver for r in d["rounds"])
     assert (Path(store.root) / "checkpoints" / "student-iter1.pt").exists()
     artifacts = {a.path for a in client.list_artifacts(parent.info.run_id, "report")}
-    reports = {"report/table.txt", "report/metrics.png", "report/findings.json", "report/findings.md"}
+    reports = {"report/table.txt", "report/metrics.png", "report/findings.json", "report/findings.md",
+               "report/kinds.txt"}  # fmt: skip
     assert reports <= artifacts
     # the findings: a row for every claim of chapter 3 (missing ones say why), every model's baseline margins
     findings = json.loads((Path(store.root) / "report" / "findings.json").read_text())
@@ -116,6 +117,10 @@ def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_hold
     assert rows["t3.2/no-ppl"]["verdict"] == "missing" and "findings.no_ppl" in rows["t3.2/no-ppl"]["reason"]
     assert (Path(store.root) / "report" / "units.json").exists()
     assert "offline check: teacher - answer prior NDCG" in stopped  # the attempt that ran check/teacher
+    kinds = log[log.index("NDCG by question kind") :].split("findings: gst")[0]  # the table, also an artifact
+    assert all(word in kinds for word in ("answer prior", "teacher", "student-iter1", "color", "all"))
+    assert "teacher on its own image - on another image's regions NDCG" in stopped
+    assert rows["baseline/teacher/other-image/ndcg"]["n"] == 80
     # the job's log ends with the findings table: after its title, only the table and Ray's job footer
     tail = log[log.rindex("findings: gst") :]
     assert all(id in tail for id in CLAIMS)

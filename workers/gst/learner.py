@@ -34,6 +34,8 @@ class DialogTrainConfig:
     mcr: bool = True  # multimodal consistency regularization on silver inputs (§3.3)
     mcr_rate: float = probability(default=0.15)  # fraction of regions zeroed and tokens masked by MCR
     max_target: int = at_least(1, default=25)  # longest target sequence (§3.4.4)
+    # the decoder may copy words of its context (models/dialog.py, DialogModelConfig.copy)
+    copy: bool = False
     seed: int = at_least(0, default=0)  # initialization and batch order
     threads: int = at_least(1, default=1)  # torch threads in this process
     # > 0: batch similar context lengths, sorted in pools of this many batches
@@ -143,7 +145,7 @@ class DialogLearner:
         return DialogModel(DialogModelConfig(
             vocab_size=len(self.tok), region_dim=region_dim, d_model=cfg.d_model, n_heads=cfg.n_heads,
             enc_layers=cfg.enc_layers, dec_layers=cfg.dec_layers, max_target=cfg.max_target,
-            lead_segment=role != "questioner"))  # fmt: skip
+            lead_segment=role != "questioner", copy=cfg.copy))  # fmt: skip
 
 
 def split_holdout(gold: Sequence[dict], share: float, seed: int) -> tuple[list[dict], list[dict]]:

@@ -1,14 +1,18 @@
 # The README's main job on the embedded default: the low-data regime of §3.5.3 (30% of the gold
-# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. 35.9 min measured on 2
-# cores with the CLIP cached (docs/gst.md, "What the default gave here").
+# dialogs, silver of size 5N), three iterations, the tiny sim-pretrained CLIP. 31.8 min measured on 2
+# cores with the CLIP cached (run ddc14ddd; docs/gst.md, "What the default gave here").
 # 200 val dialogs with dense relevance on all 10 rounds: 2,000 paired rounds per model for the findings;
 # test keeps 20 (it is not in the findings). Each split is scored over both actors, so evaluation costs
 # (2,000 + 200) / 2 round-scorings per model instead of max(600, 600): about +40 s per model, +3 min.
 data: {train: 400, val: 200, test: 20, pool: 700, ood: 320, shard_size: 40}
 clip: {pretrained: ela-sim}  # the tiny CLIP pretrained on the sim's pairs (built once, cached)
 # at most 20 epochs, stopped 2 epochs after the loss on 10% of the gold dialogs held out last fell
+# copy: the decoders may copy words of their context (the caption names each object's colour); on run
+# f61cb81e's gold data the teacher with it beats the answer prior by 5.8 NDCG points [4.4, 7.3], without
+# it by 0.5 [-0.5, 1.5] (docs/gst.md, "A decoder that copies from its context")
 dialog: {d_model: 128, n_heads: 4, enc_layers: 2, dec_layers: 2, epochs: 20, patience: 2, holdout: 0.1,
-         batch_size: 64, threads: 2, length_buckets: 50}  # batches of similar history length: 1.5x faster steps
+         batch_size: 64, threads: 2, length_buckets: 50,  # batches of similar history length: 1.5x faster steps
+         copy: true}
 # at most, from the teacher's weights (student_warm_start); silver accumulates. Chosen on val (run 179a1a6f's
 # iteration-1 data, student - teacher NDCG): 2 epochs +0.3 [-0.3, +0.9], 4 +1.1 [+0.5, +1.7], 6 +1.1 [+0.4, +1.8]
 student_epochs: 4
