@@ -5,7 +5,7 @@ A *unit* is one validation dialog round, keyed by ``(image_id, round)``; two mod
 rounds both were scored on. A run's results (``report/units.json`` in its run directory, written by
 the job's report) are plain JSON::
 
-    {"config": {"ppl", "mcr", "iir", "gold_fraction", "tau", "iterations", "seed", "seeds"},
+    {"config": {"ppl", "mcr", "iir", "copy", "gold_fraction", "tau", "iterations", "seed", "seeds"},
      "seeds": [{"eval": {model: units}, "robustness": {model: units} | None,
                 "silver": {"kept_right", "kept_judged", "dropped_right", "dropped_judged"} | None,
                 "judge": {"judged", "win", "lose", "first_right", "second_right"} | None,
@@ -241,6 +241,10 @@ def _regime(run: Mapping, other: Mapping | str, settings: dict) -> Row:
     here, there = run["config"]["gold_fraction"], other["config"]["gold_fraction"]
     if here == there:
         return missing(claim, f"the regime run has the same gold_fraction ({here:g}); it needs another")
+    if _copy(run) != _copy(other):
+        return missing(
+            claim, "the regime run's decoders copy where this run's do not, or the other way (dialog.copy)"
+        )
     for name, r in (("this run", run), ("the regime run", other)):
         if any(m not in s["eval"] for s in r["seeds"] for m in (STUDENT, TEACHER)):
             return missing(claim, f"{name} has no {STUDENT} or no {TEACHER}")
@@ -262,7 +266,9 @@ def _ablation(key: str, run: Mapping, other: Mapping | str, settings: dict) -> R
     if there[switch]:
         return missing(claim, f"the {key} run has {switch}=true; it must turn {label} off ({override})")
     shared = [k for k in ("ppl", "mcr", "iir", "gold_fraction", "seed") if k != switch]
-    differ = [k for k in shared if here[k] != there[k]]
+    differ = [k for k in shared if here[k] != there[k]] + (
+        ["dialog.copy"] if _copy(run) != _copy(other) else []
+    )
     if differ:
         return missing(claim, f"the {key} run differs in {', '.join(differ)} as well as {switch}")
     theirs = [s["eval"].get(STUDENT) for s in other["seeds"]]
@@ -270,6 +276,11 @@ def _ablation(key: str, run: Mapping, other: Mapping | str, settings: dict) -> R
         return missing(claim, f"{STUDENT} missing in this run or the {key} run")
     ours = [s["eval"][STUDENT] for s in run["seeds"]]
     return evaluate(claim, *_paired_seeds(ours, theirs, "ndcg"), **settings)
+
+
+def _copy(run: Mapping) -> bool:
+    """Whether the run's decoders copy from their context (``dialog.copy``; runs from before it did not)."""
+    return bool(run["config"].get("copy", False))
 
 
 def _fgsm(run: Mapping, epsilon: float, settings: dict) -> Row:
@@ -338,7 +349,7 @@ def _baseline(model: str, name: str, label: str, metric: str, units: list, basel
 def image_margin(teacher: Sequence[Mapping], other: Sequence[Mapping | None], **settings: Any) -> Row:
     """What the image adds: the teacher's NDCG on each val round with its own image's regions against
     the same teacher with another val image's (per seed; ``other`` None where a run did not score it)."""
-    id, label = f"baseline/{TEACHER}/other-image/ndcg", "the same teacher on another image's regions"
+    id, label = f"baseline/{TEACHER}/other-image/ndcg", "teacher-on-another-image"
     if any(o is None for o in other):
         reason = "the teacher was not scored on other images' regions (a run from before the row)"
         return baseline_margin(id, TEACHER, label, METRICS["ndcg"], None, None, reason=reason)

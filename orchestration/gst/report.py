@@ -89,8 +89,11 @@ def log_kinds(tracker, units: Mapping[str, Mapping], kinds: Mapping[tuple[int, i
     """report/kinds.txt: NDCG by question kind for the answer prior and every model, the rounds of each
     kind counted: where a model reads the image and the caption, and where it only knows the prior."""
     means = kind_ndcg(units, kinds)
+    first = next(iter(units.values()))  # the rounds counted: the annotated ones every model is scored on
+    rounds = zip(first["image_id"], first["round"], first["ndcg"], strict=True)
+    annotated = [kinds.get((image_id, t), "other") for image_id, t, v in rounds if v is not None]
     counts: dict[str, int] = {}
-    for kind in kinds.values():
+    for kind in annotated:
         counts[kind] = counts.get(kind, 0) + 1
     table = Table(title="NDCG by question kind (percent, validation dense rounds)")
     table.add_column("kind")
@@ -100,7 +103,7 @@ def log_kinds(tracker, units: Mapping[str, Mapping], kinds: Mapping[tuple[int, i
     order = sorted(counts, key=lambda k: -counts[k]) + ["all"]
     for kind in order:
         cells = [f"{100 * m[kind]:.1f}" if kind in m else "-" for m in means.values()]
-        table.add_row(kind, str(len(kinds) if kind == "all" else counts[kind]), *cells)
+        table.add_row(kind, str(len(annotated) if kind == "all" else counts[kind]), *cells)
     console = Console(record=True, width=40 + 14 * len(means))
     console.print(table)
     text = console.export_text()

@@ -110,9 +110,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         if not self.cfg.visdial.train:  # SimDial's question kinds (sim/gst/question_forms.py)
             units = {"answer prior": self.store.read_json(self.baseline_units)["prior"]["val"],
                      **self.seed_results(0)["eval"]}  # fmt: skip
-            self.say(
-                "NDCG by question kind (report/kinds.txt):\n" + log_kinds(self.tracker, units, self.kinds())
-            )
+            self.say("NDCG by question kind (report/kinds.txt):")
+            log_kinds(self.tracker, units, self.kinds())  # prints the table to the log too
         self._findings = self.findings().save(self.store, self.tracker)
 
     def summary(self) -> str:
@@ -172,7 +171,7 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         g = image_margin([teacher], [other], **settings).finding
         interval = f"[{100 * g.low:+.2f}, {100 * g.high:+.2f}]"
         self.say(f"offline check: teacher on its own image - on another image's regions NDCG "
-                 f"{100 * g.effect:+.2f} points {interval}: {g.verdict}")  # fmt: skip
+                 f"{100 * g.effect:+.2f} points {interval}: {g.verdict}", image=g.verdict)  # fmt: skip
         return {"ndcg_margin": f.effect, "ndcg_margin_low": f.low, "ndcg_margin_high": f.high,
                 "p_value": f.p_value, "rounds": f.n, "verdict": f.verdict}  # fmt: skip
 
@@ -200,7 +199,8 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
     def run_config(self) -> dict[str, Any]:
         """The settings the findings compare runs by (``config`` of report/units.json)."""
         cfg = self.cfg
-        return {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "tau": self.tau(1),
+        return {"ppl": cfg.ppl, "mcr": cfg.dialog.mcr, "iir": cfg.iir.enabled, "copy": cfg.dialog.copy,
+                "tau": self.tau(1),
                 "gold_fraction": cfg.gold_fraction, "iterations": cfg.iterations, "seed": cfg.seed,
                 "seeds": cfg.seeds, "epsilons": list(cfg.epsilons)}  # fmt: skip
 

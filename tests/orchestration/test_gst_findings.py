@@ -227,3 +227,17 @@ def test_the_image_row_pairs_the_teacher_with_itself_on_other_images():
     row = _rows(gst_findings(run, _baselines(run), **SETTINGS))["baseline/teacher/other-image/ndcg"]
     assert row.verdict == "reproduced" and row.finding.n == DIALOGS * ROUNDS
     assert row.finding.effect == pytest.approx(0.05)
+
+
+def test_arms_from_a_run_whose_decoders_differ_are_missing():
+    run = _run(copy=True)
+    older = {
+        "ablations": {"no-ppl": _run(ppl=False)},
+        "regime": _run(gold_fraction=0.1),
+    }  # no "copy": before it
+    rows = _rows(gst_findings(run, _baselines(run), **older, **SETTINGS))
+    for id in ("t3.2/no-ppl", "t3.3/low-data"):
+        assert rows[id].verdict == "missing" and "dialog.copy" in rows[id].reason, id
+    same = {"ablations": {"no-ppl": _run(ppl=False, copy=True)}, "regime": _run(gold_fraction=0.1, copy=True)}
+    rows = _rows(gst_findings(run, _baselines(run), **same, **SETTINGS))
+    assert rows["t3.2/no-ppl"].verdict != "missing" and rows["t3.3/low-data"].verdict != "missing"
