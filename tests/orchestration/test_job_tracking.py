@@ -188,7 +188,7 @@ def test_gst_stage_runs_carry_role_iteration_silver_counts_and_curves(no_ray: Pa
     fleet = lambda self, *a, **kw: types.SimpleNamespace(results={}, restarts=0)  # noqa: E731
     monkeypatch.setattr(GSTJob, "train", train)
     monkeypatch.setattr(GSTJob, "fleet", fleet)
-    monkeypatch.setattr(GSTJob, "evaluate", lambda self, checkpoint, name: {"ndcg": 0.5})
+    monkeypatch.setattr(GSTJob, "evaluate", lambda self, checkpoint, name, other_image=False: {"ndcg": 0.5})
     for method in ("offline_check", "samples", "judge"):
         monkeypatch.setattr(GSTJob, method, lambda self, *a, **kw: {})
     cfg = parse(
