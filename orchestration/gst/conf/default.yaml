@@ -7,9 +7,9 @@
 data: {train: 400, val: 200, test: 20, pool: 700, ood: 320, shard_size: 40}
 clip: {pretrained: ela-sim}  # the tiny CLIP pretrained on the sim's pairs (built once, cached)
 # at most 20 epochs, stopped 2 epochs after the loss on 10% of the gold dialogs held out last fell
-# copy: the decoders may copy words of their context (the caption names each object's colour); on run
-# f61cb81e's gold data the teacher with it beats the answer prior by 5.8 NDCG points [4.4, 7.3], without
-# it by 0.5 [-0.5, 1.5] (docs/gst.md, "A decoder that copies from its context")
+# copy: the decoders may copy words of their context (the caption names each object's colour); the
+# teacher beats the answer prior by 5.8 NDCG points [+4.3, +7.3] with it (run ddc14ddd's findings), by
+# 0.5 [-0.5, +1.5] without it (run f61cb81e's offline check) (docs/gst.md, "A decoder that copies ...")
 dialog: {d_model: 128, n_heads: 4, enc_layers: 2, dec_layers: 2, epochs: 20, patience: 2, holdout: 0.1,
          batch_size: 64, threads: 2, length_buckets: 50,  # batches of similar history length: 1.5x faster steps
          copy: true}
