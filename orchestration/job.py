@@ -14,7 +14,8 @@ returns what its ``report`` needs. The base owns the rest:
   the keys that differ and those a resume may change); a finished run only recomputes its report: no
   stage runs again (unless its shards changed) and no new one is added;
 - progress: a line on stdout (the job log) and a JSON message on the zenoh bus under
-  ``ela/<run_id>/driver/<name>/progress`` for every stage and every fleet shard;
+  ``ela/<run_id>/driver/<name>/progress`` for every stage and every fleet shard, and a line for every
+  epoch a learner publishes on ``ela/<run_id>/learner/*/progress`` (platform/progress.py ``EpochProgress``);
 - metric names: every number a stage returns is logged under its MLflow-legal name (:func:`metric_name`);
 - what a stage's run holds: the params it is given (what makes it what it is: a variant, an iteration, a
   role), the source tags (platform/tracking.py ``source_tags``), its per-epoch ``history`` as curves, and
@@ -45,10 +46,12 @@ from typing import Any, ClassVar, Self, TypeVar
 from mlflow.exceptions import MlflowException
 
 from ela.orchestration.resume import CONFIG, MAY_CHANGE, ResumeError, check_resume
-from ela.platform.bus import BusConfig, open_bus, telemetry_key
+from ela.platform.bus import KEY_PREFIX, BusConfig, Message, open_bus, telemetry_key
 from ela.platform.checks import at_least
 from ela.platform.cluster import connect
 from ela.platform.config import load_config, preset_path, to_dict
+from ela.platform.progress import ENV as PROGRESS_ENV
+from ela.platform.progress import epoch_text
 from ela.platform.store import RunStore
 from ela.platform.tracking import Tracker
 from ela.workers.fleet import FleetReport, run_fleet
@@ -128,6 +131,9 @@ class StagedJob:
         self.state: dict[str, Any] = self.store.read_json(STATE, default={}) or {}
         self.shards: dict[str, dict[str, list[int]]] = self.store.read_json(SHARDS, default={}) or {}
         self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
+        # the learners' epochs (EpochProgress on the bus) as lines of the job log, which Ray keeps
+        # worker output out of (log_to_driver=False)
+        self.bus.subscribe(f"{KEY_PREFIX}/{self.tracker.run_id}/learner/*/progress", self._say_epoch)
         self._open: list[str] = []  # the stages running now, outermost first
         self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
         self._started = time.perf_counter()
@@ -196,6 +202,17 @@ class StagedJob:
         print(f"[{self.name}] {text}", flush=True)
         key = telemetry_key(self.tracker.run_id, "driver", self.name, "progress")
         self.bus.publish_json(key, {**fields, "text": text})
+
+    def _say_epoch(self, message: Message) -> None:
+        """A learner's finished epoch from the bus, as a job-log line: ``[gst] train teacher: epoch
+        3/20: loss 0.41, val_loss 0.52, 38 s, ETA 3 min`` (``ELA_PROGRESS=0`` silences it)."""
+        if os.environ.get(PROGRESS_ENV, "").strip() == "0":
+            return
+        record = message.json()
+        text = epoch_text(record, int(record["epochs"]), record["elapsed_s"], record["eta_s"])
+        label = record.get("text") or "train"
+        sys.stdout.write(f"[{self.name}] {label}: {text}\n")  # one write: lines never interleave
+        sys.stdout.flush()
 
     def stage(self, name: str, fn: Callable[[], dict], params: dict | None = None) -> dict:
         """Run ``fn`` as the nested MLflow run of stage ``name`` unless an earlier attempt finished it.

@@ -239,7 +239,7 @@ class Bus:
 
 
 class NullBus:
-    """The publish API of ``Bus`` doing nothing, for code paths without telemetry.
+    """The API of ``Bus`` doing nothing, for code paths without telemetry.
 
     ``reason`` says why there is no bus: "" when telemetry was turned off, else the error.
     """
@@ -264,6 +264,9 @@ class NullBus:
 
     def wait_for_subscribers(self, key: str, timeout_s: float = 10.0) -> bool:
         return False
+
+    def subscribe(self, keyexpr: str, callback: Callable[[Message], None]) -> Subscription:
+        return Subscription(None, keyexpr)  # nothing arrives
 
     def close(self) -> None:
         pass

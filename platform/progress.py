@@ -145,7 +145,8 @@ class EpochProgress:
     ``"loss", ...}``): a line with the ETA on ``stream`` (stderr; in a Ray task, its worker's log: job
     drivers keep worker output out of the job log) and,
     with a bus ``hub``, the record with ``epochs``, ``elapsed_s`` and ``eta_s`` as JSON on
-    ``ela/<run_id>/<role>/<worker>/progress`` (what ``ela monitor`` shows). ``ELA_PROGRESS=0`` silences
+    ``ela/<run_id>/<role>/<worker>/progress`` (what ``ela monitor`` shows, and what a job's driver
+    prints in the job log for role ``learner``: orchestration/job.py). ``ELA_PROGRESS=0`` silences
     the line, not the bus. ``close()`` ends the bus session."""
 
     def __init__(
@@ -180,15 +181,27 @@ class EpochProgress:
             message = {**record, "epochs": self.epochs, "elapsed_s": elapsed, "eta_s": eta}
             self.bus.publish_json(self.key, {**message, "text": self.label})
         if os.environ.get(ENV, "").strip() != "0":
-            numbers = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k != "epoch" and _is_number(v))
-            line = f"[{self.label}] epoch {epoch}/{self.epochs}: {numbers}, {_seconds(elapsed)}"
-            self.stream.write(line + (f", ETA {_seconds(eta)}" if epoch < self.epochs else "") + "\n")
+            self.stream.write(f"[{self.label}] {epoch_text(record, self.epochs, elapsed, eta)}\n")
             self.stream.flush()
 
     def close(self) -> None:
         if self.bus is not None:
             self.bus.close()
             self.bus = None
+
+
+# what EpochProgress adds to an epoch's record on the bus, beside the loop's own numbers
+EPOCH_FIELDS = ("epochs", "elapsed_s", "eta_s", "text")
+
+
+def epoch_text(record: dict, epochs: int, elapsed: float, eta: float) -> str:
+    """``epoch 3/20: loss 0.41, val_loss 0.52, 38 s, ETA 3 min``: one finished epoch ``record``
+    (its numbers but ``epoch`` and :data:`EPOCH_FIELDS`), as a training line and the job log say it."""
+    epoch = int(record["epoch"])
+    skip = {"epoch", *EPOCH_FIELDS}
+    numbers = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in skip and _is_number(v))
+    line = f"epoch {epoch}/{epochs}: {numbers + ', ' if numbers else ''}{_seconds(elapsed)}"
+    return line + (f", ETA {_seconds(eta)}" if epoch < epochs else "")
 
 
 def _is_number(value: Any) -> bool:

@@ -3,6 +3,7 @@ samples (a scene beside its gold and its silver dialog)."""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 
 import matplotlib
@@ -92,15 +93,13 @@ def log_kinds(tracker, units: Mapping[str, Mapping], kinds: Mapping[tuple[int, i
     first = next(iter(units.values()))  # the rounds counted: the annotated ones every model is scored on
     rounds = zip(first["image_id"], first["round"], first["ndcg"], strict=True)
     annotated = [kinds.get((image_id, t), "other") for image_id, t, v in rounds if v is not None]
-    counts: dict[str, int] = {}
-    for kind in annotated:
-        counts[kind] = counts.get(kind, 0) + 1
+    counts = Counter(annotated)
     table = Table(title="NDCG by question kind (percent, validation dense rounds)")
     table.add_column("kind")
     table.add_column("rounds", justify="right")
     for name in means:
         table.add_column(name, justify="right")
-    order = sorted(counts, key=lambda k: -counts[k]) + ["all"]
+    order = [kind for kind, _ in counts.most_common()] + ["all"]
     for kind in order:
         cells = [f"{100 * m[kind]:.1f}" if kind in m else "-" for m in means.values()]
         table.add_row(kind, str(len(annotated) if kind == "all" else counts[kind]), *cells)

@@ -107,12 +107,13 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
     def report(self, rows: dict[str, dict]) -> None:
         """The teacher-vs-students table, then the findings (report/findings.{json,md}, logged)."""
         log_report(self.tracker, rows, self.say)
+        seeds = [self.seed_results(k) for k in range(self.cfg.seeds)]
         if not self.cfg.visdial.train:  # SimDial's question kinds (sim/gst/question_forms.py)
             units = {"answer prior": self.store.read_json(self.baseline_units)["prior"]["val"],
-                     **self.seed_results(0)["eval"]}  # fmt: skip
+                     **seeds[0]["eval"]}  # fmt: skip
             self.say("NDCG by question kind (report/kinds.txt):")
             log_kinds(self.tracker, units, self.kinds())  # prints the table to the log too
-        self._findings = self.findings().save(self.store, self.tracker)
+        self._findings = self.findings(seeds).save(self.store, self.tracker)
 
     def summary(self) -> str:
         text = super().summary()
@@ -175,12 +176,13 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         return {"ndcg_margin": f.effect, "ndcg_margin_low": f.low, "ndcg_margin_high": f.high,
                 "p_value": f.p_value, "rounds": f.n, "verdict": f.verdict}  # fmt: skip
 
-    def findings(self) -> FindingsReport:
-        """This run's per-unit results (written to report/units.json for other runs to pair with), the
-        ablation and low-data rows' arms from this job's sweep or the runs named in ``findings.*``, and
-        every claim's row."""
+    def findings(self, seeds: list[dict] | None = None) -> FindingsReport:
+        """This run's per-unit results (``seeds``: each training seed's ``seed_results``, read if not
+        given; written to report/units.json for other runs to pair with), the ablation and low-data
+        rows' arms from this job's sweep or the runs named in ``findings.*``, and every claim's row."""
         cfg = self.cfg
-        run = {"config": self.run_config(), "seeds": [self.seed_results(k) for k in range(cfg.seeds)]}
+        seeds = seeds if seeds is not None else [self.seed_results(k) for k in range(cfg.seeds)]
+        run = {"config": self.run_config(), "seeds": seeds}
         write_compact(self.store, UNITS, run)
         arms = self.sweep_results()  # the arms this job ran itself; the others from the runs named
         ablations = {}

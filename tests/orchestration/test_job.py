@@ -7,8 +7,10 @@ points (resume=: test_resume.py)."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -126,6 +128,45 @@ def test_progress_of_every_stage_reaches_the_bus(ela_home: Path, ray_local) -> N
     assert {"first: started", "second/inner: started", "second: started"} <= set(texts)
     first = next(m for m in messages if m["text"].startswith("first: finished"))
     assert first["stage"] == "first" and first["r_at_1"] == 0.5 and "ok" not in first
+
+
+def _learner_epochs(hub: str, run_id: str) -> int:
+    """A learner in a Ray task: two epochs published as EpochProgress does in every job's learners."""
+    from ela.platform.progress import EpochProgress
+
+    progress = EpochProgress("train tiny", 2, hub, run_id, "learner", "tiny", stream=io.StringIO())
+    joined = progress.bus.wait_for_subscribers(progress.key, timeout_s=20)  # the driver hears the key
+    progress({"epoch": 1, "loss": 0.5, "val_loss": 0.75})
+    progress({"epoch": 2, "loss": 0.25, "val_loss": 0.5})
+    progress.close()
+    return int(joined)
+
+
+class EpochJob(TinyJob):
+    def stages(self) -> dict:
+        import ray
+
+        task = ray.remote(num_cpus=1)(_learner_epochs)
+        return self.stage("train", lambda: {"joined": ray.get(task.remote(self.hub, self.tracker.run_id))})
+
+    def report(self, results: dict) -> None:
+        pass
+
+
+def test_a_learners_epochs_on_the_bus_are_lines_of_the_job_log(ela_home: Path, ray_local, capsys) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    with EpochJob(TinyConfig(telemetry=True, bus=BusConfig(listen=[endpoint]))) as job:
+        assert job.run()["joined"] == 1
+        out, deadline = "", time.monotonic() + 10
+        while "epoch 2/2" not in out and time.monotonic() < deadline:
+            out += capsys.readouterr().out
+            time.sleep(0.05)
+    lines = [line for line in (out + capsys.readouterr().out).splitlines() if ": epoch " in line]
+    assert re.match(r"\[tiny\] train tiny: epoch 1/2: loss 0\.5, val_loss 0\.75, \d+ s, ETA \d+ s$", lines[0])
+    assert re.match(r"\[tiny\] train tiny: epoch 2/2: loss 0\.25, val_loss 0\.5, \d+ s$", lines[1])
+    assert len(lines) == 2  # once each: the worker's own line stays in its stream, not the job log
 
 
 def test_a_job_whose_hub_port_is_taken_says_on_stderr_that_telemetry_is_off(ela_home, ray_local, capsys):
