@@ -133,7 +133,9 @@ class StagedJob:
         self.bus = open_bus(cfg.bus, enabled=cfg.telemetry)
         # the learners' epochs (EpochProgress on the bus) as lines of the job log, which Ray keeps
         # worker output out of (log_to_driver=False)
-        self.bus.subscribe(f"{KEY_PREFIX}/{self.tracker.run_id}/learner/*/progress", self._say_epoch)
+        self._epochs = self.bus.subscribe(f"{KEY_PREFIX}/{self.tracker.run_id}/learner/*/progress",
+                                          self._say_epoch)  # fmt: skip
+        self._log_lock = threading.Lock()  # the driver's lines and the bus thread's, one at a time
         self._open: list[str] = []  # the stages running now, outermost first
         self._ran: set[str] = set()  # stages this attempt ran (the others in the state: done earlier)
         self._started = time.perf_counter()
@@ -184,6 +186,7 @@ class StagedJob:
         if not self.cfg.resume:
             self.tracker.log_config(self.cfg)
         results = self.stages()
+        self._epochs.close()  # the training is over: nothing comes between the report's lines
         self.report(results)
         self.summary()
         return results
@@ -199,7 +202,7 @@ class StagedJob:
 
     def say(self, text: str, **fields: Any) -> None:
         """A progress line on stdout (the job log) and on the bus, as ``{"text": text, **fields}``."""
-        print(f"[{self.name}] {text}", flush=True)
+        self._write(f"[{self.name}] {text}\n")
         key = telemetry_key(self.tracker.run_id, "driver", self.name, "progress")
         self.bus.publish_json(key, {**fields, "text": text})
 
@@ -208,11 +211,20 @@ class StagedJob:
         3/20: loss 0.41, val_loss 0.52, 38 s, ETA 3 min`` (``ELA_PROGRESS=0`` silences it)."""
         if os.environ.get(PROGRESS_ENV, "").strip() == "0":
             return
-        record = message.json()
-        text = epoch_text(record, int(record["epochs"]), record["elapsed_s"], record["eta_s"])
-        label = record.get("text") or "train"
-        sys.stdout.write(f"[{self.name}] {label}: {text}\n")  # one write: lines never interleave
-        sys.stdout.flush()
+        try:
+            record = message.json()
+            text = epoch_text(
+                record, int(record["epochs"]), float(record["elapsed_s"]), float(record["eta_s"])
+            )
+        except (ValueError, TypeError, KeyError, AttributeError):  # not an EpochProgress record: not a line
+            return
+        self._write(f"[{self.name}] {record.get('text') or 'train'}: {text}\n")
+
+    def _write(self, line: str) -> None:
+        """One line on stdout, whole: the driver's and the bus thread's lines never interleave."""
+        with self._log_lock:
+            sys.stdout.write(line)
+            sys.stdout.flush()
 
     def stage(self, name: str, fn: Callable[[], dict], params: dict | None = None) -> dict:
         """Run ``fn`` as the nested MLflow run of stage ``name`` unless an earlier attempt finished it.

@@ -25,6 +25,7 @@ from ela.models.checkpoint import save_checkpoint as write_checkpoint
 from ela.models.clip.model import model_config_of
 from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, check_actions, config_from_dict
 from ela.platform.checks import above, at_least
+from ela.platform.progress import report_epoch
 
 KIND = "cliprt-bc"  # the checkpoint kind of a BC policy
 
@@ -149,6 +150,7 @@ def train_bc(
             correct += int((logits.argmax(1) == ids).sum())
         seen = len(order) - len(order) % cfg.batch_size
         history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "train_accuracy": correct / seen})
+        report_epoch(history[-1], cfg.epochs)  # the job log and the bus, where the task set a sink
     model.eval()
     return model, history
 

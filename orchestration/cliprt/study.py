@@ -343,7 +343,8 @@ class CliprtStudy(StagedJob):
         actions = load_vocabulary(self.cfg.actions).records()  # the head's classes, stored with it
         cfg = replace(self.cfg.bc, seed=self.cfg.bc.seed + k)
         task = ray.remote(num_cpus=cfg.threads, num_gpus=cfg.gpus)(_bc_task)
-        return ray.get(task.remote(samples, BCConfig(encoder=model), cfg, out, actions))
+        progress = self._progress(self.tag(k) + "bc")
+        return ray.get(task.remote(samples, BCConfig(encoder=model), cfg, out, actions, progress))
 
 
 def actions_file(actions: str) -> str:
@@ -353,9 +354,23 @@ def actions_file(actions: str) -> str:
 
 
 def _bc_task(
-    samples: list[dict], model_cfg: BCConfig, cfg: BCTrainConfig, out: str, actions: list[dict]
+    samples: list[dict],
+    model_cfg: BCConfig,
+    cfg: BCTrainConfig,
+    out: str,
+    actions: list[dict],
+    progress: dict,
 ) -> list[dict]:
+    """Train BC in a Ray task; each epoch goes to the driver's bus (``progress``: ``_progress``)."""
     from ela.models.cliprt.bc import train_and_save_bc
+    from ela.platform.progress import EpochProgress, epochs_reported_to
     from ela.workers.cliprt.samples import ImageLoader
 
-    return train_and_save_bc(samples, model_cfg, cfg, out, ImageLoader(), actions=actions)
+    name = progress["name"]
+    sink = EpochProgress(f"train {name}", cfg.epochs, progress["hub"], progress["run_id"], "learner",
+                         name.replace("/", "-"))  # fmt: skip
+    try:
+        with epochs_reported_to(sink):
+            return train_and_save_bc(samples, model_cfg, cfg, out, ImageLoader(), actions=actions)
+    finally:
+        sink.close()

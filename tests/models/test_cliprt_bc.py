@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 import torch
 
 from ela.models.cliprt.bc import BCConfig, BCPolicy, BCTrainConfig, load_bc, save_bc, train_bc
+from ela.platform.progress import EpochProgress, epochs_reported_to
 
 # the head's classes: ids that are not positions, as any vocabulary may have them
 ACTIONS = [
@@ -30,9 +33,14 @@ def _samples(n: int = 32) -> list[dict]:
 def test_bc_learns_ids_from_images_and_round_trips(tmp_path):
     samples = _samples()
     cfg = BCTrainConfig(epochs=4, batch_size=16, lr=1e-3, weight_decay=0.0, threads=2)
-    model, history = train_bc(samples, BCConfig(), cfg, load=lambda x: x, actions=ACTIONS)
+    said = io.StringIO()
+    with epochs_reported_to(EpochProgress("train bc", 1, stream=said)):  # what the study's BC task sets
+        model, history = train_bc(samples, BCConfig(), cfg, load=lambda x: x, actions=ACTIONS)
     assert model.head.out_features == 3 and model.ids == [7, 3, 11]
     assert [h["epoch"] for h in history] == list(range(1, 5))
+    lines = said.getvalue().splitlines()  # each epoch to the sink, which the bus takes to the job log
+    assert [line.split(":")[0] for line in lines] == [f"[train bc] epoch {e}/4" for e in range(1, 5)]
+    assert f"loss {history[-1]['loss']:.4g}" in lines[-1]
     assert history[-1]["loss"] < history[0]["loss"]
     policy = BCPolicy(model)
     policy.reset("pick up the cup")

@@ -136,6 +136,7 @@ def _learner_epochs(hub: str, run_id: str) -> int:
 
     progress = EpochProgress("train tiny", 2, hub, run_id, "learner", "tiny", stream=io.StringIO())
     joined = progress.bus.wait_for_subscribers(progress.key, timeout_s=20)  # the driver hears the key
+    progress.bus.publish_json(progress.key, {"epoch": 1, "text": "not a record"})  # no line, no error
     progress({"epoch": 1, "loss": 0.5, "val_loss": 0.75})
     progress({"epoch": 2, "loss": 0.25, "val_loss": 0.5})
     progress.close()

@@ -76,8 +76,8 @@ def train_dialog_model(
 ) -> dict:
     """Train ``role`` on gold + the silver dialogs of ``silver_stages`` (read from the store here, so the
     driver never ships them), from the weights of checkpoint ``init`` if given; returns the learner's
-    metrics. Each epoch is a line of the job log and, with the driver's bus ``hub``, a message on
-    ``ela/<run_id>/learner/<name>/progress``."""
+    metrics. Each epoch is a line of this worker's log and, with the driver's bus ``hub``, a message on
+    ``ela/<run_id>/learner/<name>/progress``, which the driver prints in the job log."""
     silver = [d for stage in silver_stages for d in store.iter_jsonl(stage)] if silver_stages else []
     learner = DialogLearner(cfg, WordTokenizer(vocab))
     name = name or role
