@@ -363,12 +363,11 @@ def _bc_task(
 ) -> list[dict]:
     """Train BC in a Ray task; each epoch goes to the driver's bus (``progress``: ``_progress``)."""
     from ela.models.cliprt.bc import train_and_save_bc
-    from ela.platform.progress import EpochProgress, epochs_reported_to
+    from ela.platform.progress import epochs_reported_to
+    from ela.workers.cliprt.learner import epoch_progress
     from ela.workers.cliprt.samples import ImageLoader
 
-    name = progress["name"]
-    sink = EpochProgress(f"train {name}", cfg.epochs, progress["hub"], progress["run_id"], "learner",
-                         name.replace("/", "-"))  # fmt: skip
+    sink = epoch_progress(progress, cfg.epochs)  # as CLIP-RT's own learner publishes its epochs
     try:
         with epochs_reported_to(sink):
             return train_and_save_bc(samples, model_cfg, cfg, out, ImageLoader(), actions=actions)

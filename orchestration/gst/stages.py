@@ -176,12 +176,11 @@ class GSTJob(SweepStages, IterationStages, StagedJob):
         return {"ndcg_margin": f.effect, "ndcg_margin_low": f.low, "ndcg_margin_high": f.high,
                 "p_value": f.p_value, "rounds": f.n, "verdict": f.verdict}  # fmt: skip
 
-    def findings(self, seeds: list[dict] | None = None) -> FindingsReport:
-        """This run's per-unit results (``seeds``: each training seed's ``seed_results``, read if not
-        given; written to report/units.json for other runs to pair with), the ablation and low-data
-        rows' arms from this job's sweep or the runs named in ``findings.*``, and every claim's row."""
+    def findings(self, seeds: list[dict]) -> FindingsReport:
+        """This run's per-unit results (``seeds``: each training seed's ``seed_results``; written to
+        report/units.json for other runs to pair with), the ablation and low-data rows' arms from this
+        job's sweep or the runs named in ``findings.*``, and every claim's row."""
         cfg = self.cfg
-        seeds = seeds if seeds is not None else [self.seed_results(k) for k in range(cfg.seeds)]
         run = {"config": self.run_config(), "seeds": seeds}
         write_compact(self.store, UNITS, run)
         arms = self.sweep_results()  # the arms this job ran itself; the others from the runs named

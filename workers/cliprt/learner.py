@@ -447,7 +447,7 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
     majority = heldout_majority(samples, heldout)
     last_good = (_cpu_copy(model), {"epoch": start})
     stopped = ""
-    progress = _epoch_progress(config.get("progress") or {}, cfg.epochs, rank)
+    progress = epoch_progress(config.get("progress") or {}, cfg.epochs, rank)
     for epoch in range(start, cfg.epochs):
         try:
             metrics = learner.fit_epoch(samples, epoch)
@@ -486,8 +486,9 @@ def heldout_majority(train: list[dict], heldout: list[dict]) -> float | None:
     return float(majority_correct(train, heldout).mean())
 
 
-def _epoch_progress(spec: dict, epochs: int, rank: int):
-    """Rank 0's per-epoch progress (a log line, and the bus when ``spec`` names a hub); the others' none."""
+def epoch_progress(spec: dict, epochs: int, rank: int = 0):
+    """Rank 0's per-epoch progress (a log line, and the bus when ``spec`` names a hub); the others' none.
+    ``spec``: the study's ``{"hub", "run_id", "name"}`` (orchestration/cliprt/study.py ``_progress``)."""
     from ela.platform.progress import EpochProgress
 
     if rank != 0:
