@@ -348,7 +348,8 @@ def test_smoke_job_through_a_fault_campaign_holds_what_an_uninterrupted_run_hold
     check = stages["check"].data.metrics
     assert check["rounds"] > 0 and 0.0 < check["vg_chance"] < 1.0 and 0.0 < check["aint_chance"] <= 1.0
     assert 0.0 <= check["vg_top1"] <= 1.0 and 0.0 <= check["aint_target"] <= 1.0
-    assert "check (seed 0): VG top-1 proposal = target" in stopped and "check (seed 0): A-int" in stopped
+    said = first + stopped  # the first driver may finish the 0.4 s check before its SIGKILL lands
+    assert "check (seed 0): VG top-1 proposal = target" in said and "check (seed 0): A-int" in said
     val = children(stages["eval-val"].info.run_id)
     assert set(val) == {"PROGrasp", "LiteralGrasp", "A-int-only", "SilentGrasp", "Random proposal",
                         "Random candidate", "GDH", "Upper bound"}  # fmt: skip
