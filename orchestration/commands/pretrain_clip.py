@@ -195,6 +195,8 @@ def _fmt(metrics: dict) -> str:
 PROBE_ROWS = (
     ("crop category, zero-shot", "zero_shot_acc", "zero_shot_chance", 0.85, False),
     ("crop colour, zero-shot", "color_acc", "color_chance", 0.90, False),
+    ("crop category, linear", "crop_category_probe", "crop_category_majority", None, False),
+    ("crop colour, linear", "crop_color_probe", "crop_color_majority", None, False),
     ("gripper direction, linear", "gripper_dir_probe", "gripper_dir_majority", 0.80, False),
     ("gripper open, linear", "gripper_open_probe", "gripper_open_majority", None, False),
     ("image->text R@1", "i2t_r1", "1/n_candidates", 0.50, False),

@@ -22,13 +22,15 @@ def _row(table: str, label: str) -> list[str]:
 def test_probe_table_shows_value_baseline_target_and_whether_it_is_met():
     metrics = {"zero_shot_acc": 0.9, "zero_shot_chance": 1 / 58, "i2t_r1": 0.2, "n_candidates": 100}
     metrics |= {"cliprt_probe_acc": 0.5, "cliprt_probe_majority": 0.2, "gripper_open_probe": 0.7}
-    metrics |= {"gripper_open_majority": 0.5}
+    metrics |= {"gripper_open_majority": 0.5, "crop_category_probe": 0.95, "crop_category_majority": 0.04}
     table = probe_table(metrics)
     assert table.splitlines()[0].split() == ["probe", "value", "baseline", "target", "met"]
     assert _row(table, "crop category")[-6:] == ["0.900", "0.017", "chance", ">=", "0.85", "yes"]
     assert _row(table, "image->text R@1")[-6:] == ["0.200", "0.010", "chance", ">=", "0.50", "no"]
     assert _row(table, "CLIP-RT step")[-7:] == ["0.500", "0.200", "majority", ">=", "2x", "baseline", "yes"]
     assert _row(table, "gripper open")[-4:] == ["0.700", "0.500", "majority", "-"]  # no target
+    assert _row(table, "crop category, linear")[-4:] == ["0.950", "0.040", "majority", "-"]  # the tower alone
+    assert _row(table, "crop colour, linear")[-1] == "skipped"
     assert _row(table, "crop colour")[-2:] == ["0.90", "skipped"]  # no colour labels
     assert _row(table, "gripper direction")[-1] == "skipped"
 

@@ -279,6 +279,8 @@ def test_smoke_pretraining_learns_retrieval_and_is_cached(ray_local, ela_home):
     # the final report's probes (issue 16): the CLIP-RT step probe, colour and gripper from the pairs' labels
     assert m["cliprt_probe_n"] > 0 and m["cliprt_probe_majority"] < 0.5
     assert {"color_acc", "gripper_dir_probe", "gripper_dir_majority", "gripper_open_probe"} <= set(m)
+    # the linear crop probes read the frozen tower: the category above the majority, beside the zero-shot
+    assert m["crop_category_n"] == m["n_crops"] and m["crop_category_probe"] > 2 * m["crop_category_majority"]
     # the MLflow run holds the loss curve, and it went down
     tracker = Tracker(SMOKE.experiment, run_id=meta["mlflow_run"])
     train_run = tracker.find_stage("train")

@@ -1,4 +1,4 @@
-"""The probes of the CLIP pretraining report: colour and gripper probes over a written pair store, and
+"""The probes of the CLIP pretraining report: colour, gripper and crop probes over a written pair store, and
 the CLIP-RT step set rendered once into its run store and probed."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from ela.sim.world.objects import COLORS
 from ela.workers.clip import step_probe as sp
 from ela.workers.clip.data import PairDataConfig, encode_pairs, pairs_run_id
 from ela.workers.clip.learner import evaluate_clip, probe_clip
-from ela.workers.clip.probes import colour_prompt, gripper_labels
+from ela.workers.clip.probes import colour_prompt, crop_labels, gripper_labels
 
 DIRS = {"left": (220, 30, 30), "right": (30, 200, 40), "front": (30, 40, 220), "behind": (230, 220, 30)}
 
@@ -40,7 +40,8 @@ def _pairs(n_scenes: int, seed: int, with_labels: bool) -> list[dict]:
     for s in range(n_scenes):
         direction = list(DIRS)[s % 4]
         scene = {"kind": "scene", "category": "", "canonical": f"scene {seed} {s}", "captions": ["x"]}
-        crop = {"kind": "crop", "category": "mug", "canonical": "a mug", "captions": ["a mug"]}
+        noun = ["mug", "ball"][s % 2]  # the crop's category, and below its colour, is its image's colour
+        crop = {"kind": "crop", "category": noun, "canonical": f"a {noun}", "captions": [f"a {noun}"]}
         if with_labels:
             # every 5th scene has no nearest object: no direction, but still open or closed
             scene["gripper"] = {"dir": None if s % 5 == 4 else direction, "open": s % 2 == 0}
@@ -73,6 +74,10 @@ def test_colour_and_gripper_probes_join_the_report(ela_home, clip):
     assert out["gripper_dir_probe"] > 0.9 and out["gripper_dir_chance"] == 0.25
     assert out["gripper_dir_majority"] == 0.25  # "behind" (first sorted of four tied) is 4 of 16
     assert out["gripper_open_n"] == 20 and out["gripper_open_majority"] == 0.5
+    # the crops' category and colour follow their image's colour: linear probes of the same features read them
+    assert out["crop_category_n"] == 20 and out["crop_category_probe"] > 0.9
+    assert out["crop_category_majority"] == 0.5 and out["crop_category_chance"] == 0.5
+    assert out["crop_color_n"] == 20 and out["crop_color_probe"] > 0.9
     assert all(isinstance(v, int | float) for v in out.values())  # all of it loggable to MLflow
     assert "gripper_dir_probe" not in evaluate_clip(model, tokenizer, cfg, str(ela_home))  # periodic: cheap
 
@@ -82,7 +87,8 @@ def test_pairs_without_the_new_labels_skip_those_probes(ela_home, clip):
     cfg = _write_store(ela_home, with_labels=False)
     out = probe_clip(model, tokenizer, cfg, str(ela_home))
     assert "zero_shot_acc" in out and "i2t_r1" in out
-    assert not {k for k in out if k.startswith(("color_", "gripper_", "cliprt_"))}
+    assert not {k for k in out if k.startswith(("color_", "gripper_", "cliprt_", "crop_color_"))}
+    assert out["crop_category_n"] == 20  # categories were always in the pairs
 
 
 def test_prompts_and_labels_follow_the_captions():
@@ -96,6 +102,14 @@ def test_prompts_and_labels_follow_the_captions():
     ]
     assert gripper_labels(meta, "dir") == ([0], ["left"])
     assert gripper_labels(meta, "open") == ([0, 2], [False, True])
+    crops = [
+        {"kind": "crop", "category": "mug", "color": "red"},
+        {"kind": "scene", "category": "", "color": ""},
+        {"kind": "crop", "category": "ball", "color": ""},
+        {"kind": "crop", "category": "egg"},
+    ]
+    assert crop_labels(crops, "category") == ([0, 2, 3], ["mug", "ball", "egg"])
+    assert crop_labels(crops, "color") == ([0], ["red"])
 
 
 def test_step_set_renders_once_into_its_store_and_is_probed(ela_home, clip, monkeypatch):

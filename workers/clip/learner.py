@@ -20,7 +20,7 @@ from ela.models.clip.train import ClipTrainer, TrainConfig, steps_per_epoch
 from ela.sim.world.captions import category_prompt
 from ela.sim.world.objects import CATEGORIES
 from ela.workers.clip.data import PairDataConfig, load_split
-from ela.workers.clip.probes import colour_probe, gripper_probes
+from ela.workers.clip.probes import colour_probe, crop_probes, gripper_probes
 from ela.workers.clip.step_probe import StepProbeConfig, step_probe
 from ela.workers.features import clip_image_features
 
@@ -39,7 +39,7 @@ class Learner:
         torch.manual_seed(train.seed)
         self.model, _, self.tokenizer = create_clip(clip)
         self.images, meta = load_split(data, "train", home)
-        self.meta = meta  # the final report's gripper probes fit on these scenes
+        self.meta = meta  # the final report's gripper and crop probes fit on these pairs
         # every phrasing of every pair, tokenized once; ids name identical captions (shared targets)
         texts = sorted({c for m in meta for c in m["captions"]})
         index = {t: i for i, t in enumerate(texts)}
@@ -114,14 +114,16 @@ def probe_clip(
     max_candidates: int = 100,
     train: tuple[np.ndarray, list[dict]] | None = None,
 ) -> dict:
-    """The full report of ``model``: evaluate_clip's figures, the gripper probes (fitted on the train
-    split's scenes of ``data``, ``train`` when the caller holds it already, scored on the eval split's)
-    and, with ``steps``, the CLIP-RT step probe. A probe whose labels are missing leaves its keys out.
+    """The full report of ``model``: evaluate_clip's figures, the gripper and crop probes (fitted on
+    the train split's scenes and crops of ``data``, ``train`` when the caller holds it already, scored
+    on the eval split's) and, with ``steps``, the CLIP-RT step probe. A probe whose labels are missing
+    leaves its keys out.
     """
     out = evaluate_clip(model, tokenizer, data, home, max_candidates)
     train_images, train_meta = train if train is not None else load_split(data, "train", home)
     eval_images, eval_meta = load_split(data, "eval", home)
     out |= gripper_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
+    out |= crop_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
     if steps is not None:
         out |= step_probe(model, steps, home)
     return out

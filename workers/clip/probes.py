@@ -4,11 +4,16 @@
 every colour of the sim (sim/world/objects.py COLORS) with its own true noun. ``gripper_probes`` are
 linear probes (models/clip/probes.py) fitted on the TRAIN split's scene features and scored on the
 EVAL split's: where the nearest object lies from the gripper (``meta["gripper"]["dir"]``) and whether
-the gripper is open. A probe whose labels the pairs lack (pairs rendered before those keys existed)
-is skipped: its keys are absent from the result, so the metrics stay numbers MLflow can log.
+the gripper is open. ``crop_probes`` are linear probes of the crops' category and colour fitted and
+scored the same way: what the image tower carries, beside the zero-shot figures, which also need the
+text tower to name it (docs/clip.md: 0.66 linear against 0.49 zero-shot on the default). A probe whose
+labels the pairs lack (pairs rendered before those keys existed) is skipped: its keys are absent from
+the result, so the metrics stay numbers MLflow can log.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -67,6 +72,52 @@ def gripper_labels(meta: list[dict], key: str) -> tuple[list[int], list]:
     return [i for i, _ in found], [label for _, label in found]
 
 
+def crop_labels(meta: list[dict], key: str) -> tuple[list[int], list[str]]:
+    """(indices, labels) of the crop pairs of ``meta`` whose ``meta[key]`` is a non-empty string
+    (``"category"`` or ``"color"``)."""
+    found = [
+        (i, m[key]) for i, m in enumerate(meta) if m.get("kind") == "crop" and isinstance(m.get(key), str)
+    ]
+    return [i for i, label in found if label], [label for _, label in found if label]
+
+
+Labeller = Callable[[list[dict]], tuple[list[int], list]]
+
+
+def _linear_probes(
+    model: torch.nn.Module,
+    splits: dict[str, tuple[np.ndarray, list[dict]]],
+    probes: dict[str, Labeller],
+    seed: int,
+    batch_size: int,
+) -> dict:
+    """Each probe ``name -> labeller`` fitted on the "train" split's features, scored on "eval"'s:
+    ``{name}_probe``, ``_majority``, ``_chance`` and ``_n``; a probe without labels in both splits is
+    left out. Each pair is encoded once, whatever number of probes read it."""
+    out: dict = {}
+    features: dict[str, dict[int, np.ndarray]] = {split: {} for split in splits}
+    for name, labeller in probes.items():
+        labelled = {split: labeller(meta) for split, (_, meta) in splits.items()}
+        if not labelled["train"][0] or not labelled["eval"][0]:
+            continue
+        for split, (indices, _) in labelled.items():
+            todo = [i for i in indices if i not in features[split]]
+            if todo:
+                emb = clip_image_features(model, splits[split][0][todo], batch_size)["global"]
+                features[split].update(zip(todo, emb, strict=True))
+        (train_i, train_y), (eval_i, eval_y) = labelled["train"], labelled["eval"]
+        result = linear_probe(
+            np.stack([features["train"][i] for i in train_i]),
+            train_y,
+            np.stack([features["eval"][i] for i in eval_i]),
+            eval_y,
+            seed=seed,
+        )
+        out |= {f"{name}_{k}": result[r] for k, r in (("probe", "acc"), ("majority", "majority"),
+                                                      ("chance", "chance"), ("n", "n"))}  # fmt: skip
+    return out
+
+
 @torch.no_grad()
 def gripper_probes(
     model: torch.nn.Module,
@@ -85,30 +136,26 @@ def gripper_probes(
     the same four for ``gripper_open`` (open or closed). Missing labels: those keys are absent.
     """
     model.eval()
-    out: dict = {}
-    features: dict[str, dict[int, np.ndarray]] = {"train": {}, "eval": {}}
     splits = {"train": (train_images, train_meta), "eval": (eval_images, eval_meta)}
-    for key, name in (("dir", "gripper_dir"), ("open", "gripper_open")):
-        labelled = {split: gripper_labels(meta, key) for split, (_, meta) in splits.items()}
-        if not labelled["train"][0] or not labelled["eval"][0]:
-            continue
-        for split, (indices, _) in labelled.items():  # each scene is encoded once for both probes
-            todo = [i for i in indices if i not in features[split]]
-            if todo:
-                emb = clip_image_features(model, splits[split][0][todo], batch_size)["global"]
-                features[split].update(zip(todo, emb, strict=True))
-        (train_i, train_y), (eval_i, eval_y) = labelled["train"], labelled["eval"]
-        result = linear_probe(
-            np.stack([features["train"][i] for i in train_i]),
-            train_y,
-            np.stack([features["eval"][i] for i in eval_i]),
-            eval_y,
-            seed=seed,
-        )
-        out |= {
-            f"{name}_probe": result["acc"],
-            f"{name}_majority": result["majority"],
-            f"{name}_chance": result["chance"],
-            f"{name}_n": result["n"],
-        }
-    return out
+    probes = {"gripper_dir": lambda meta: gripper_labels(meta, "dir"),
+              "gripper_open": lambda meta: gripper_labels(meta, "open")}  # fmt: skip
+    return _linear_probes(model, splits, probes, seed, batch_size)
+
+
+@torch.no_grad()
+def crop_probes(
+    model: torch.nn.Module,
+    train_images: np.ndarray,
+    train_meta: list[dict],
+    eval_images: np.ndarray,
+    eval_meta: list[dict],
+    seed: int = 0,
+    batch_size: int = 128,
+) -> dict:
+    """Linear probes of frozen crop features, TRAIN crops fit, EVAL crops score: ``crop_category_*``
+    and ``crop_color_*`` (``_probe``, ``_majority``, ``_chance``, ``_n`` as gripper_probes)."""
+    model.eval()
+    splits = {"train": (train_images, train_meta), "eval": (eval_images, eval_meta)}
+    probes = {"crop_category": lambda meta: crop_labels(meta, "category"),
+              "crop_color": lambda meta: crop_labels(meta, "color")}  # fmt: skip
+    return _linear_probes(model, splits, probes, seed, batch_size)
