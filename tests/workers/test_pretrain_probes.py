@@ -61,7 +61,7 @@ def _write_store(home, with_labels: bool) -> PairDataConfig:
     return cfg
 
 
-def test_colour_and_gripper_probes_join_the_report(ela_home, clip):
+def test_colour_gripper_and_crop_probes_join_the_report(ela_home, clip):
     model, tokenizer = clip
     cfg = _write_store(ela_home, with_labels=True)
     out = probe_clip(model, tokenizer, cfg, str(ela_home))
