@@ -20,7 +20,7 @@ from ela.models.clip.train import ClipTrainer, TrainConfig, steps_per_epoch
 from ela.sim.world.captions import category_prompt
 from ela.sim.world.objects import CATEGORIES
 from ela.workers.clip.data import PairDataConfig, load_split
-from ela.workers.clip.probes import colour_probe, crop_probes, gripper_probes
+from ela.workers.clip.probes import colour_probe, linear_probes
 from ela.workers.clip.step_probe import StepProbeConfig, step_probe
 from ela.workers.features import clip_image_features
 
@@ -122,8 +122,7 @@ def probe_clip(
     out = evaluate_clip(model, tokenizer, data, home, max_candidates)
     train_images, train_meta = train if train is not None else load_split(data, "train", home)
     eval_images, eval_meta = load_split(data, "eval", home)
-    out |= gripper_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
-    out |= crop_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
+    out |= linear_probes(model, train_images, train_meta, eval_images, eval_meta, seed=data.seed)
     if steps is not None:
         out |= step_probe(model, steps, home)
     return out

@@ -1,12 +1,12 @@
 """The attribute probes of a CLIP pretraining report (issue 16): colour on crops, the gripper on scenes.
 
 ``colour_probe`` is zero-shot: each held-out crop chooses among "a photo of a {colour} {noun}" over
-every colour of the sim (sim/world/objects.py COLORS) with its own true noun. ``gripper_probes`` are
-linear probes (models/clip/probes.py) fitted on the TRAIN split's scene features and scored on the
-EVAL split's: where the nearest object lies from the gripper (``meta["gripper"]["dir"]``) and whether
-the gripper is open. ``crop_probes`` are linear probes of the crops' category and colour fitted and
-scored the same way: what the image tower carries, beside the zero-shot figures, which also need the
-text tower to name it (docs/clip.md: 0.66 linear against 0.49 zero-shot on the default). A probe whose
+every colour of the sim (sim/world/objects.py COLORS) with its own true noun. ``linear_probes`` are
+linear probes (models/clip/probes.py) fitted on the TRAIN split's features and scored on the EVAL
+split's: on scenes, where the nearest object lies from the gripper (``meta["gripper"]["dir"]``) and
+whether the gripper is open; on crops, their category and colour, what the image tower carries beside
+the zero-shot figures, which also need the text tower to name it (docs/clip.md: 0.655 linear against
+0.491 zero-shot on the default). A probe whose
 labels the pairs lack (pairs rendered before those keys existed) is skipped: its keys are absent from
 the result, so the metrics stay numbers MLflow can log.
 """
@@ -78,25 +78,41 @@ def crop_labels(meta: list[dict], key: str) -> tuple[list[int], list[str]]:
     found = [
         (i, m[key]) for i, m in enumerate(meta) if m.get("kind") == "crop" and isinstance(m.get(key), str)
     ]
-    return [i for i, label in found if label], [label for _, label in found if label]
+    found = [(i, label) for i, label in found if label]
+    return [i for i, _ in found], [label for _, label in found]
 
 
-Labeller = Callable[[list[dict]], tuple[list[int], list]]
+# the linear probes of the report: name -> (indices, labels) of the pairs of a split's meta it reads
+LINEAR_PROBES: dict[str, Callable[[list[dict]], tuple[list[int], list]]] = {
+    "gripper_dir": lambda meta: gripper_labels(meta, "dir"),  # nearest object from the gripper (scenes)
+    "gripper_open": lambda meta: gripper_labels(meta, "open"),  # the gripper open or closed (scenes)
+    "crop_category": lambda meta: crop_labels(meta, "category"),  # what the tower carries (crops)
+    "crop_color": lambda meta: crop_labels(meta, "color"),
+}
 
 
-def _linear_probes(
+@torch.no_grad()
+def linear_probes(
     model: torch.nn.Module,
-    splits: dict[str, tuple[np.ndarray, list[dict]]],
-    probes: dict[str, Labeller],
-    seed: int,
-    batch_size: int,
+    train_images: np.ndarray,
+    train_meta: list[dict],
+    eval_images: np.ndarray,
+    eval_meta: list[dict],
+    seed: int = 0,
+    batch_size: int = 128,
 ) -> dict:
-    """Each probe ``name -> labeller`` fitted on the "train" split's features, scored on "eval"'s:
-    ``{name}_probe``, ``_majority``, ``_chance`` and ``_n``; a probe without labels in both splits is
-    left out. Each pair is encoded once, whatever number of probes read it."""
+    """The ``LINEAR_PROBES`` of frozen features: TRAIN pairs fit, EVAL pairs score.
+
+    Returns, per probe that both splits have labels for, ``{name}_probe`` (its accuracy),
+    ``{name}_majority`` (the most frequent training label scored on eval), ``{name}_chance`` and
+    ``{name}_n`` (eval pairs): e.g. ``gripper_dir_probe``, ``crop_category_majority``. Missing labels:
+    those keys are absent. Each pair is encoded once, whatever number of probes read it.
+    """
+    model.eval()
     out: dict = {}
+    splits = {"train": (train_images, train_meta), "eval": (eval_images, eval_meta)}
     features: dict[str, dict[int, np.ndarray]] = {split: {} for split in splits}
-    for name, labeller in probes.items():
+    for name, labeller in LINEAR_PROBES.items():
         labelled = {split: labeller(meta) for split, (_, meta) in splits.items()}
         if not labelled["train"][0] or not labelled["eval"][0]:
             continue
@@ -116,46 +132,3 @@ def _linear_probes(
         out |= {f"{name}_{k}": result[r] for k, r in (("probe", "acc"), ("majority", "majority"),
                                                       ("chance", "chance"), ("n", "n"))}  # fmt: skip
     return out
-
-
-@torch.no_grad()
-def gripper_probes(
-    model: torch.nn.Module,
-    train_images: np.ndarray,
-    train_meta: list[dict],
-    eval_images: np.ndarray,
-    eval_meta: list[dict],
-    seed: int = 0,
-    batch_size: int = 128,
-) -> dict:
-    """Linear probes of frozen scene features: TRAIN scenes fit, EVAL scenes score.
-
-    Returns, per probe that both splits have labels for, ``gripper_dir_probe`` (accuracy of the
-    direction of the nearest object from the gripper), ``gripper_dir_majority`` (the most frequent
-    training direction scored on eval), ``gripper_dir_chance`` and ``gripper_dir_n`` (eval scenes);
-    the same four for ``gripper_open`` (open or closed). Missing labels: those keys are absent.
-    """
-    model.eval()
-    splits = {"train": (train_images, train_meta), "eval": (eval_images, eval_meta)}
-    probes = {"gripper_dir": lambda meta: gripper_labels(meta, "dir"),
-              "gripper_open": lambda meta: gripper_labels(meta, "open")}  # fmt: skip
-    return _linear_probes(model, splits, probes, seed, batch_size)
-
-
-@torch.no_grad()
-def crop_probes(
-    model: torch.nn.Module,
-    train_images: np.ndarray,
-    train_meta: list[dict],
-    eval_images: np.ndarray,
-    eval_meta: list[dict],
-    seed: int = 0,
-    batch_size: int = 128,
-) -> dict:
-    """Linear probes of frozen crop features, TRAIN crops fit, EVAL crops score: ``crop_category_*``
-    and ``crop_color_*`` (``_probe``, ``_majority``, ``_chance``, ``_n`` as gripper_probes)."""
-    model.eval()
-    splits = {"train": (train_images, train_meta), "eval": (eval_images, eval_meta)}
-    probes = {"crop_category": lambda meta: crop_labels(meta, "category"),
-              "crop_color": lambda meta: crop_labels(meta, "color")}  # fmt: skip
-    return _linear_probes(model, splits, probes, seed, batch_size)
