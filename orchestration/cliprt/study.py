@@ -328,6 +328,7 @@ class CliprtStudy(StagedJob):
             heldout=held,
             out_path=out,
             progress=self._progress(self.tag(k) + name),
+            majority=self.state["heldout"].get("majority_accuracy"),  # the offline check's, on the demos
         )
         return result.checkpoint, result.history
 

@@ -269,6 +269,9 @@ def test_smoke_study_through_ray_job_submit_and_a_fault_campaign(tmp_path: Path,
             children[name].data.metrics
         )
         assert log.index(f"] {name}: offline check: ") < log.index(f"] {name}: common ")
+    for name in ("cliprt", "cliprt_action", "cliprt_passive"):  # the epochs' baseline is the check's
+        curve = client.get_metric_history(children[name].info.run_id, "train/heldout_majority")
+        assert [p.value for p in curve] == [children[name].data.metrics["heldout/majority"]]
     artifacts = {a.path for a in client.list_artifacts(parent, "report")}
     assert {
         "report/success.png",

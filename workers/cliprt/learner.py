@@ -444,7 +444,8 @@ def train_loop_per_worker(config: dict, session: RayTrainSession | TaskSession |
     samples, heldout = ray.get(config["train_ref"]), ray.get(config["heldout_ref"])
     actions = config["actions"]
     texts, ids = [a["text"] for a in actions], [a["id"] for a in actions]
-    majority = heldout_majority(samples, heldout)
+    majority = config.get("heldout_majority")  # the caller's baseline, else counted on these samples
+    majority = heldout_majority(samples, heldout) if majority is None else float(majority)
     last_good = (_cpu_copy(model), {"epoch": start})
     stopped = ""
     progress = epoch_progress(config.get("progress") or {}, cfg.epochs, rank)
@@ -564,6 +565,7 @@ def train_cliprt(
     heldout: list[dict] | None = None,
     out_path: str | Path | None = None,
     progress: dict | None = None,
+    majority: float | None = None,
 ) -> LearnerResult:
     """Train CLIP-RT with contrastive imitation learning on Ray Train; returns a :class:`LearnerResult`.
 
@@ -577,6 +579,9 @@ def train_cliprt(
     to start from, checked against ``model_cfg`` here. Runs on the Ray this driver is connected to
     (or starts one locally). ``progress``: ``{"hub", "run_id", "name"}`` of the driver's bus, where
     rank 0 publishes each epoch (``platform/progress.py`` ``EpochProgress``; a log line without it).
+    ``majority``: the held-out majority-action accuracy logged beside every epoch's (the study's, counted
+    on its demonstrations, so that the curve and the offline check share one baseline); None counts it
+    on ``samples``.
     """
     import ray
     from ray.train import CheckpointConfig, FailureConfig, RunConfig, ScalingConfig
@@ -610,6 +615,7 @@ def train_cliprt(
         "heldout_ref": ray.put(heldout),
         "actions": vocabulary.records(),
         "progress": {"hub": None, "run_id": "", "name": name, **(progress or {})},
+        "heldout_majority": majority,
     }
     if cfg.num_workers == 1 and not cfg.ray_train:
         task = ray.remote(_train_task).options(
