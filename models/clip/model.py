@@ -10,6 +10,8 @@ also takes foreign weight files (a bare state dict, or one under ``"state_dict"`
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import json
 import logging
@@ -67,6 +69,21 @@ def _is_file_like(pretrained: str) -> bool:
     return os.sep in pretrained or pretrained.endswith((".pt", ".pth", ".bin", ".safetensors"))
 
 
+_WEIGHTS_FOLLOW = contextvars.ContextVar("ela_clip_weights_follow", default=False)
+
+
+@contextlib.contextmanager
+def weights_follow():
+    """Within it, :func:`create_clip` builds architectures whose weights the caller loads right after
+    (a policy checkpoint holding the backbone), so open_clip's "initialized randomly" warning, which
+    would be false, is not shown."""
+    token = _WEIGHTS_FOLLOW.set(True)
+    try:
+        yield
+    finally:
+        _WEIGHTS_FOLLOW.reset(token)
+
+
 def create_clip(cfg: ClipConfig) -> tuple[torch.nn.Module, Any, Any]:
     """Build ``cfg.name`` and load ``cfg.pretrained``; returns ``(model, preprocess, tokenizer)``.
 
@@ -86,8 +103,8 @@ def create_clip(cfg: ClipConfig) -> tuple[torch.nn.Module, Any, Any]:
         )
     factory_log = logging.getLogger("open_clip.factory")
     level = factory_log.level
-    if cfg.pretrained and tag is None:
-        factory_log.setLevel(logging.ERROR)  # its "initialized randomly" warning: the file loads below
+    if (cfg.pretrained and tag is None) or _WEIGHTS_FOLLOW.get():
+        factory_log.setLevel(logging.ERROR)  # its "initialized randomly" warning: weights load after it
     try:
         model, _, preprocess = open_clip.create_model_and_transforms(
             cfg.name,

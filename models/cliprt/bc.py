@@ -22,7 +22,7 @@ from torch import nn
 
 from ela.models.checkpoint import load_checkpoint
 from ela.models.checkpoint import save_checkpoint as write_checkpoint
-from ela.models.clip.model import model_config_of
+from ela.models.clip.model import model_config_of, weights_follow
 from ela.models.cliprt.model import CLIPRT, CLIPRTConfig, check_actions, config_from_dict
 from ela.platform.checks import above, at_least
 from ela.platform.progress import report_epoch
@@ -169,7 +169,9 @@ def load_bc(path: str | Path, device: str = "cpu") -> BCModel:
     enc = config_from_dict(ckpt.config("bc")["encoder"])
     enc = replace(enc, clip=replace(enc.clip, pretrained="", device=device))
     actions = check_actions(ckpt.vocabulary or [], f"BC checkpoint {str(path)!r}: its action vocabulary")
-    return ckpt.load_into(BCModel(BCConfig(encoder=enc), actions)).eval()
+    with weights_follow():
+        model = BCModel(BCConfig(encoder=enc), actions)
+    return ckpt.load_into(model).eval()
 
 
 def train_and_save_bc(

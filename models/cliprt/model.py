@@ -39,6 +39,7 @@ from ela.models.clip.model import (
     image_size_of,
     images_to_tensor,
     model_config_of,
+    weights_follow,
 )
 from ela.models.cliprt.loss import contrastive_imitation_loss, format_prompt
 from ela.platform.checks import at_least
@@ -360,7 +361,8 @@ def cliprt_from_checkpoint(cfg: CLIPRTConfig, path: str | Path) -> CLIPRT:
     :func:`check_fits`; the model is on ``cfg.clip.device``. A ``fusion="film"`` config may start from
     an eq. 5.3 (``"add"``) checkpoint: its film layer then starts at zero, the checkpoint's policy."""
     ckpt = check_fits(cfg, path)
-    model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="")))
+    with weights_follow():
+        model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="")))
     if config_from_dict(ckpt.config("cliprt")).fusion == cfg.fusion:
         return ckpt.load_into(model)
     # an eq. 5.3 checkpoint under the film fusion: all of its weights; the film layer keeps its zero
@@ -374,7 +376,9 @@ def cliprt_from_checkpoint(cfg: CLIPRTConfig, path: str | Path) -> CLIPRT:
 def rebuild_cliprt(ckpt: Checkpoint, device: str = "cpu") -> CLIPRT:
     """The CLIPRT a checkpoint read by :func:`read_cliprt` describes, with its weights, on ``device``."""
     cfg = config_from_dict(ckpt.config("cliprt"))
-    return ckpt.load_into(CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="", device=device))))
+    with weights_follow():
+        model = CLIPRT(replace(cfg, clip=replace(cfg.clip, pretrained="", device=device)))
+    return ckpt.load_into(model)
 
 
 def load_cliprt(path: str | Path, device: str = "cpu") -> CLIPRT:

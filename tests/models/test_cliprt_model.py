@@ -145,7 +145,7 @@ def test_opaque_action_text_encodes_ids_not_language():
         CLIPRT(CLIPRTConfig(clip=ClipConfig(image_size=SIZE), action_text="words"))
 
 
-def test_checkpoint_holds_weights_and_both_configs(model: CLIPRT, tmp_path: Path):
+def test_checkpoint_holds_weights_and_both_configs(model: CLIPRT, tmp_path: Path, caplog):
     path = save_cliprt(model, tmp_path / "ckpt" / "cliprt.pt", ACTIONS, meta={"epoch": 3})
     payload = torch.load(path, map_location="cpu", weights_only=True)
     assert payload["kind"] == "cliprt" and payload["vocabulary"] == ACTIONS
@@ -153,7 +153,11 @@ def test_checkpoint_holds_weights_and_both_configs(model: CLIPRT, tmp_path: Path
     assert payload["configs"]["cliprt"]["clip"]["image_size"] == SIZE
     assert payload["configs"]["cliprt"]["action_text"] == "language"
     assert payload["extra"]["epoch"] == 3
-    loaded = load_cliprt(path)
+    with caplog.at_level("WARNING", logger="open_clip.factory"):
+        loaded = load_cliprt(path)
+        assert "initialized randomly" not in caplog.text  # the backbone's weights are in the file
+        create_clip(ClipConfig(image_size=SIZE))
+        assert "initialized randomly" in caplog.text  # a bare architecture still says so
     assert state_hash(loaded) == state_hash(model)
     with torch.no_grad():
         torch.testing.assert_close(
