@@ -15,6 +15,7 @@ import contextvars
 import hashlib
 import json
 import logging
+import math
 import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -247,8 +248,8 @@ def encode_images(model: torch.nn.Module, images: np.ndarray, patches: bool = Fa
 
     With ``patches=True`` also ``"patch": [N, P, D]``: the image tower's spatial tokens projected into
     the joint space (not normalized). A ViT gives its patch tokens after the final norm, P =
-    (side / patch)^2; a convolutional tower (open_clip's ModifiedResNet) gives its last feature map
-    through the attention pool's value and output projections, P = (side / 32)^2.
+    (side / patch)^2; a convolutional tower (open_clip's ModifiedResNet) gives its last stage at stride 16
+    through the attention pool's value and output projections, P = (side / 16)^2 (``_resnet_tokens``).
     """
     mean, std = image_mean_std(model)
     device = next(model.parameters()).device
@@ -273,14 +274,33 @@ def encode_images(model: torch.nn.Module, images: np.ndarray, patches: bool = Fa
 
 
 def _resnet_tokens(visual: torch.nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pooled [N, D], spatial tokens [N, h*w, D]) of a ModifiedResNet: each cell of the last feature
-    map with its positional embedding through the attention pool's value and output projections (the
-    pool's attention output for a query that attends to that cell alone)."""
-    out = visual.forward_intermediates(x, indices=[4])
-    fmap = out["image_intermediates"][0]  # [N, C, h, w]
-    cells = fmap.flatten(2).transpose(1, 2) + visual.attnpool.positional_embedding[1:].to(fmap.dtype)
+    """(pooled [N, D], spatial tokens [N, h*w, D]) of a ModifiedResNet at stride 16: the last stage run
+    on layer3's map without its 2x average pools, each cell with the positional embedding of its
+    stride-32 cell, through the attention pool's value and output projections (the pool's attention
+    output for a query that attends to that cell alone). So a 128 px tower gives 8 x 8 tokens, as many
+    as a ViT with 16 px patches, where its last map has 4 x 4. With one block in the last stage (as
+    ``ela-conv``) these are the trained weights at their trained scale, and each 2 x 2 of cells
+    averages, before the block's last ReLU, to the trained stride-32 cell; later blocks of a deeper
+    stage see a map twice as fine as in training."""
+    out = visual.forward_intermediates(x, indices=[3])
+    fmap = out["image_intermediates"][0]  # layer3's [N, C, H, W]
+    for block in visual.layer4:
+        fmap = _unpooled_block(block, fmap)
+    c, h, w = fmap.shape[1:]
+    pos = visual.attnpool.positional_embedding[1:].to(fmap.dtype)  # the stride-32 grid's, row-major
+    side = math.isqrt(pos.shape[0])
+    pos = F.interpolate(pos.t().reshape(1, c, side, side), size=(h, w), mode="nearest")  # 2x2 per cell
+    cells = (fmap + pos).flatten(2).transpose(1, 2)
     tokens = visual.attnpool.c_proj(visual.attnpool.v_proj(cells))
     return out["image_features"], tokens
+
+
+def _unpooled_block(block: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """open_clip's Bottleneck on ``x`` without its average pools (stride 1)."""
+    out = block.act2(block.bn2(block.conv2(block.act1(block.bn1(block.conv1(x))))))
+    out = block.bn3(block.conv3(out))
+    identity = x if block.downsample is None else block.downsample[2](block.downsample[1](x))
+    return block.act3(out + identity)
 
 
 @torch.no_grad()

@@ -82,8 +82,8 @@ class CliprtAblationConfig(JobConfig):
     std: StdRunConfig = field(default_factory=StdRunConfig)  # the STD fleet
     pretrain: PretrainDataConfig = field(default_factory=PretrainDataConfig)  # broad data
     pretrain_actors: int = at_least(1, default=2)  # actors writing the broad data
-    # the CLIP-RT model: its backbone (model.clip.pretrained=ela-sim is the tiny CLIP pretrained on the
-    # sim's pairs, built once, cached) and its action text
+    # the CLIP-RT model: its backbone (model.clip.pretrained=ela-sim is the CLIP of model.clip.name
+    # pretrained on the sim's pairs, built once, cached; ela-conv in the default preset) and action text
     model: CLIPRTConfig = field(default_factory=CLIPRTConfig)
     actions: str = ""  # actions file the policies learn and store; "" = sim/cliprt/data/actions.yaml
     pretrain_learner: LearnerConfig = field(default_factory=LearnerConfig)  # pretraining on broad data

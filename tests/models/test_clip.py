@@ -18,6 +18,7 @@ from ela.models.clip.contrastive import (
 )
 from ela.models.clip.model import (
     ClipConfig,
+    _resnet_tokens,
     create_clip,
     encode_images,
     encode_texts,
@@ -66,7 +67,7 @@ def test_create_clip_returns_model_preprocess_and_tokenizer(tiny):
 
 @pytest.mark.parametrize(
     ("name", "size", "tokens"),
-    [("ela-tiny", 128, 64), ("ela-tiny-p8", 96, 144), ("ela-conv", 128, 16)],
+    [("ela-tiny", 128, 64), ("ela-tiny-p8", 96, 144), ("ela-conv", 128, 64)],
 )
 def test_every_ela_architecture_embeds_saves_and_reloads(name, size, tokens, tmp_path):
     torch.manual_seed(0)
@@ -84,6 +85,33 @@ def test_every_ela_architecture_embeds_saves_and_reloads(name, size, tokens, tmp
     again, _, _, loaded = load_clip(path)
     assert loaded.name == name
     np.testing.assert_allclose(encode_images(again, images)["global"], pooled, atol=1e-5)
+
+
+def test_a_conv_towers_stride_16_tokens_average_to_its_last_map():
+    """Without the last ReLU, each 2x2 of ``_resnet_tokens``'s 8 x 8 cells averages to the token of the
+    trained 4 x 4 map's cell (the average pools commute with the 1x1 convolutions, norms and the
+    attention pool's projections)."""
+    torch.manual_seed(0)
+    model, _, _ = create_clip(ClipConfig(name="ela-conv", image_size=128))
+    visual = model.visual
+    for block in visual.layer4:
+        block.act3 = torch.nn.Identity()
+        for norm in (block.bn1, block.bn2, block.bn3):  # bn3 starts at zero: give every path a say
+            norm.weight.data.uniform_(0.5, 1.5)
+            norm.bias.data.uniform_(-0.5, 0.5)
+            norm.running_mean.uniform_(-0.5, 0.5)
+            norm.running_var.uniform_(0.5, 1.5)
+    x = torch.randn(2, 3, 128, 128)
+    with torch.no_grad():
+        _, fine = _resnet_tokens(visual, x)
+        coarse = visual.forward_intermediates(x, indices=[4])["image_intermediates"][0]
+        cells = coarse.flatten(2).transpose(1, 2) + visual.attnpool.positional_embedding[1:]
+        want = visual.attnpool.c_proj(visual.attnpool.v_proj(cells))  # [2, 16, D]
+    d = fine.shape[-1]
+    pooled = fine.reshape(2, 4, 2, 4, 2, d).mean(dim=(2, 4)).reshape(2, 16, d)
+    torch.testing.assert_close(pooled, want, atol=1e-5, rtol=1e-4)
+    odd, _, _ = create_clip(ClipConfig(name="ela-conv", image_size=112))  # a 7 x 7 map over a 3 x 3 grid
+    assert encode_images(odd, _images(2), patches=True)["patch"].shape == (2, 49, 128)
 
 
 def test_checkpoint_round_trips_with_its_config(tiny, tmp_path):
