@@ -2,7 +2,8 @@
 
 ela's embedded default is ``ela-tiny`` (``model_configs/ela-tiny.json``): a 4-layer, 128-wide ViT on
 128x128 images (patch 16, so 8x8 patches) and a 4-layer text transformer over 32 tokens of open_clip's
-own BPE tokenizer. It is an open_clip model config registered with ``open_clip.add_model_config``, not
+own BPE tokenizer (GST's and PROGrasp's; CLIP-RT's default study uses ``ela-conv``, open_clip's
+ModifiedResNet). Each is an open_clip model config registered with ``open_clip.add_model_config``, not
 a fork. Checkpoints are ``models/checkpoint.py``'s format, kind "clip": the weights, the ``ClipConfig``
 and the open_clip model config, loaded with ``torch.load(weights_only=True)``. ``ClipConfig.pretrained``
 also takes foreign weight files (a bare state dict, or one under ``"state_dict"``, as open_clip ships).

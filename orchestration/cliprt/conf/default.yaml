@@ -1,7 +1,7 @@
 # The embedded study on one laptop: all 14 tasks, scripted teleoperation + STD, a small convolutional
-# CLIP pretrained on the sim's image-caption pairs (ela pretrain-clip builds and caches it). 20 trials per task (§5.5
-# runs 10), the same scene seeds for every variant and the random baseline, so that the findings pair
-# 160 Common and 120 Novel trials per claim (docs/cliprt.md has its cost).
+# CLIP pretrained on the sim's image-caption pairs (ela pretrain-clip builds and caches it). 20 trials
+# per task (§5.5 runs 10), the same scene seeds for every variant and the random baseline, so that the
+# findings pair 160 Common and 120 Novel trials per claim (docs/cliprt.md has its cost).
 tasks: [point_to, pick_up, push_to, place_on, move_onto, slide_to, knock_over, flip,
         hide_under_cup, pour_into_bowl, stamp_next_to, close_laptop, open_drawer, open_trash_can]
 image_size: 96
@@ -9,8 +9,9 @@ image_size: 96
 # from the front view (held-out top-1 26.8% vs 18.0% for the majority action; front: below it)
 camera: wrist
 # the sim-pretrained CLIP (resolved to its cached file) with the convolutional tower ela-conv, not the
-# ViT ela-tiny of GST and PROGrasp: on the same data every learned variant reads the held-out steps
-# better from it (CLIP-RT 41.6% vs 29.9%, paired +11.7 [+7.1, +16.5]; docs/cliprt.md, runs 747b6c7b, 13beec60)
+# ViT ela-tiny of GST and PROGrasp: on the same data CLIP-RT, Passive and BC read the held-out steps
+# better from it (CLIP-RT 41.6% vs 29.9%, paired +11.7 [+7.1, +16.5]; docs/cliprt.md, runs 747b6c7b,
+# 13beec60)
 model: {clip: {name: ela-conv, pretrained: ela-sim}}
 # 20 demonstrations per task: CLIP-RT's held-out top-1 41.6% vs the majority action's 20.3% on 462 steps
 # (+21.2 [+15.6, +26.8]), STD's gain over Passive +9.3 [+5.2, +13.4] offline (docs/cliprt.md, run 747b6c7b)
