@@ -37,10 +37,8 @@ def test_presets_load_and_tasks_reach_every_stage():
     assert smoke.variants == list(VARIANTS) and "random" in VARIANTS and smoke.seeds == 1
     default = parse(["preset=default"])
     assert len(default.tasks) == 14 and default.eval.trials >= 20  # issue 15: >= 20 trials per task
-    assert (default.model.clip.name, default.model.clip.pretrained) == (
-        "ela-conv",
-        "ela-sim",
-    )  # docs/cliprt.md
+    clip = default.model.clip  # the convolutional tower, sim-pretrained (docs/cliprt.md)
+    assert clip.name == "ela-conv" and clip.pretrained == "ela-sim"
     assert parse(["preset=smoke", "seeds=3"]).seeds == 3
     top = parse(["preset=smoke", "camera=top"])  # one camera for every stage's observations
     assert top.collect.camera == top.std.camera == top.pretrain.camera == top.eval.camera == "top"
